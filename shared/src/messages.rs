@@ -1,0 +1,251 @@
+//! Messages exchanged through iceoryx2 at the 33 ms tick. Plain `#[repr(C)]`
+//! data so that they travel zero-copy between processes.
+//!
+//! Positions are in the joint frame (see [`crate::ax12`]); arrays of 18 are
+//! indexed by [`crate::legs::joint_index`], arrays of 6 by
+//! [`crate::legs::LegId::index`]. A `tick` is the servo side's tick counter:
+//! every message that answers or refers to a servo state carries the tick of
+//! that state, so lockstep and late joiners can be reasoned about.
+
+use crate::legs::{NUM_JOINTS, NUM_LEGS};
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Marks a tick that never happened (e.g. a servo never read).
+pub const NEVER: u64 = u64::MAX;
+/// Most servos a command may ask to read in one tick.
+pub const MAX_READS: usize = NUM_JOINTS;
+
+/// Which process produces the servo state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub enum ServoSource {
+    Simulator = 0,
+    BusMaster = 1,
+}
+
+/// What is known about one servo after a tick.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct ServoReading {
+    /// Tick of the last successful read of present position and load, or [`NEVER`].
+    pub last_read_tick: u64,
+    /// Goal position in force (after quantisation and clamping).
+    pub goal_units: u16,
+    /// Present position at the last read.
+    pub present_units: u16,
+    /// Present Load register at the last read (AX-12A encoding, see `ax12::decode_load`).
+    pub load_raw: u16,
+    /// Error bits of the servo's last status packet (Protocol 1.0 layout).
+    pub status_error_bits: u8,
+    /// Read in this tick: present and load are new.
+    pub fresh: bool,
+    /// The servo's torque is enabled.
+    pub torque_enabled: bool,
+    /// The servo did not answer its last read (timeout or corrupt reply).
+    pub unresponsive: bool,
+}
+
+impl ServoReading {
+    /// Ticks since the last read, or `None` if never read.
+    pub fn age_ticks(&self, now_tick: u64) -> Option<u64> {
+        (self.last_read_tick != NEVER).then(|| now_tick.saturating_sub(self.last_read_tick))
+    }
+
+    /// Goal minus present, in units: the paper's position error.
+    pub fn error_units(&self) -> i32 {
+        i32::from(self.goal_units) - i32::from(self.present_units)
+    }
+}
+
+/// The servo side's state after a tick: published once per tick by the
+/// simulator or the bus master, with history, so late joiners get it at once.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct ServoState {
+    pub tick: u64,
+    /// Servo-side clock: simulated time, or wall time since the bus master started.
+    pub time_s: f64,
+    /// Tick of the command whose goals are in force, or [`NEVER`].
+    pub command_tick: u64,
+    pub source: ServoSource,
+    /// Servos refreshed in this tick.
+    pub reads_this_tick: u8,
+    pub servos: [ServoReading; NUM_JOINTS],
+}
+
+/// Goals for all 18 servos and the servos to read on the next tick.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct JointCommand {
+    /// Tick of the servo state this command answers. In lockstep the
+    /// simulator advances only with the command of its current tick.
+    pub tick: u64,
+    /// Goal angles in the joint frame. NaN or out-of-range goals are refused
+    /// per servo by the servo side, which then keeps the previous goal.
+    pub goal_rad: [f32; NUM_JOINTS],
+    /// Joint indices to read on the next tick, most important first.
+    pub read_list: [u8; MAX_READS],
+    pub read_count: u8,
+    /// Bit i set: torque of joint i off (the servo goes limp).
+    pub relax_mask: u32,
+}
+
+impl JointCommand {
+    /// The requested read list.
+    pub fn reads(&self) -> &[u8] {
+        &self.read_list[..usize::from(self.read_count).min(MAX_READS)]
+    }
+
+    /// A command holding the given goals, reading the listed joints.
+    pub fn new(tick: u64, goal_rad: [f32; NUM_JOINTS], reads: &[u8]) -> Self {
+        let mut read_list = [0u8; MAX_READS];
+        let count = reads.len().min(MAX_READS);
+        read_list[..count].copy_from_slice(&reads[..count]);
+        Self {
+            tick,
+            goal_rad,
+            read_list,
+            read_count: count as u8,
+            relax_mask: 0,
+        }
+    }
+}
+
+/// The contact detector's calibration (paper eq. 1), published with history
+/// so that a process starting or restarting later gets it.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct ContactCalibration {
+    /// Tick at which calibration finished.
+    pub tick: u64,
+    /// Femur error of each leg in the default stance.
+    pub default_error_units: [f32; NUM_LEGS],
+    /// e_thr: the mean of `default_error_units`.
+    pub mean_error_units: f32,
+    /// Factor on e_thr that contact detection uses.
+    pub threshold_factor: f32,
+}
+
+/// Contact of one leg as the contact detector sees it.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct LegContact {
+    /// Tick at which contact was declared, or [`NEVER`].
+    pub contact_tick: u64,
+    /// Femur error at the last read.
+    pub femur_error_units: f32,
+    /// Foot position (body frame) by forward kinematics from the present
+    /// angles at contact.
+    pub foot_body_m: [f32; 3],
+    /// The leg is in its down phase and being watched.
+    pub watching: bool,
+    pub in_contact: bool,
+    /// The femur error was read in this tick.
+    pub error_fresh: bool,
+}
+
+/// The contact detector's output, once per tick.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct ContactState {
+    pub tick: u64,
+    pub calibrated: bool,
+    /// Threshold in use: factor times e_thr.
+    pub threshold_units: f32,
+    pub legs: [LegContact; NUM_LEGS],
+}
+
+/// Phase of a leg in the gait cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub enum LegPhase {
+    Stance = 0,
+    Up = 1,
+    Forward = 2,
+    Down = 3,
+    /// Body moving to the levelled pose, all feet in place.
+    BodyShift = 4,
+}
+
+/// What the gait planner is doing, once per tick.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct GaitState {
+    pub tick: u64,
+    /// Completed leg cycles since start.
+    pub steps: u64,
+    /// Commanded elevation of each foot over its last foothold.
+    pub leg_elevation_m: [f32; NUM_LEGS],
+    pub phases: [LegPhase; NUM_LEGS],
+    /// Leg in swing, or 255 for none.
+    pub active_leg: u8,
+    /// 0 = starting up, 1 = calibrating, 2 = walking, 3 = holding.
+    pub mode: u8,
+    /// 0 = adaptive, 1 = regular (open loop).
+    pub gait: u8,
+}
+
+/// Footholds sent to the leveller after a leg has landed.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct LevelRequest {
+    pub request_id: u64,
+    pub tick: u64,
+    /// Foot positions in the current body frame.
+    pub feet_body_m: [[f32; 3]; NUM_LEGS],
+    /// Body height above the fitted plane to aim for (paper: 0.1 m).
+    pub body_height_m: f32,
+}
+
+/// The leveller's answer: the new body pose relative to the current one and
+/// the foot positions in the new body frame (paper eqs. 2-8).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct BodyTarget {
+    pub request_id: u64,
+    /// Plane z = a x + b y + c through the footholds, current body frame.
+    pub plane_abc: [f32; 3],
+    /// Rotation of the new body frame, row-major.
+    pub rotation: [[f32; 3]; 3],
+    pub translation_m: [f32; 3],
+    pub feet_body_m: [[f32; 3]; NUM_LEGS],
+}
+
+/// The simulator's ground truth. For the monitor, judges and tests only:
+/// no controller may read it.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct SimTruth {
+    pub tick: u64,
+    pub time_s: f64,
+    pub body_position_m: [f64; 3],
+    /// Unit quaternion x, y, z, w.
+    pub body_orientation_xyzw: [f64; 4],
+    pub body_velocity_m_s: [f32; 3],
+    /// Normal contact force on each foot, world frame, averaged over the tick.
+    pub foot_force_n: [[f32; 3]; NUM_LEGS],
+    /// Torque each servo applied, averaged over the tick.
+    pub servo_torque_nm: [f32; NUM_JOINTS],
+    /// True joint angles (not quantised).
+    pub joint_angle_rad: [f32; NUM_JOINTS],
+    pub foot_contact: [bool; NUM_LEGS],
+    /// Any part of the body plate touches the terrain.
+    pub body_contact: bool,
+    /// Any leg link other than a foot touches the terrain.
+    pub shin_contact: bool,
+}
+
+/// Timing of a service, published by every process once per tick it handles,
+/// so the monitor can show it without touching the service.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct ServiceStats {
+    pub tick: u64,
+    pub pid: u32,
+    /// Processing time of the last tick.
+    pub last_cycle_us: u32,
+    pub max_cycle_us: u32,
+    /// Ticks that took longer than the period.
+    pub late_ticks: u64,
+    pub uptime_s: f64,
+}

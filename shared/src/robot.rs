@@ -1,0 +1,290 @@
+//! The robot model as data: geometry, masses, joint limits, servo IDs and
+//! drive parameters. The shipped PhantomX Mark II file is the default; a robot
+//! file only needs the keys it changes.
+
+use crate::ax12::ServoParams;
+use crate::config::{self, ConfigError, Invalid};
+use crate::kinematics::{LegAngles, LegGeometry};
+use crate::legs::{LegId, NUM_LEGS};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The shipped default robot file.
+pub const PHANTOMX_TOML: &str = include_str!("../data/robots/phantomx-mk2.toml");
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotModel {
+    pub name: String,
+    pub geometry: Geometry,
+    pub body: Body,
+    pub links: Links,
+    pub joint_limits: JointLimits,
+    pub stance: Stance,
+    pub servo: ServoParams,
+    pub legs: Vec<LegMount>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geometry {
+    pub coxa_length_m: f64,
+    pub femur_length_m: f64,
+    pub tibia_length_m: f64,
+    pub foot_radius_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Body {
+    pub size_m: [f64; 3],
+    pub mass_kg: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Links {
+    pub coxa_mass_kg: f64,
+    pub femur_mass_kg: f64,
+    pub tibia_mass_kg: f64,
+    /// Radius of the capsules that stand for the links.
+    pub radius_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointLimits {
+    pub coxa_deg: [f64; 2],
+    pub femur_deg: [f64; 2],
+    pub tibia_deg: [f64; 2],
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stance {
+    /// Horizontal distance from the coxa axis to the foot.
+    pub foot_reach_m: f64,
+    /// Height of the coxa plane above the feet.
+    pub body_height_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LegMount {
+    pub leg: LegId,
+    /// Coxa joint in the body frame.
+    pub mount_m: [f64; 3],
+    /// Direction of the leg at coxa zero, counter-clockwise from body x.
+    pub mount_yaw_deg: f64,
+    /// Servo IDs of coxa, femur, tibia.
+    pub servo_ids: [u8; 3],
+    /// Raw units of a real servo at joint zero, minus 512.
+    pub servo_offsets_units: [i16; 3],
+    /// +1 if raw units grow with the joint angle, -1 if the servo is mirrored.
+    pub servo_directions: [i8; 3],
+}
+
+impl Default for RobotModel {
+    fn default() -> Self {
+        let model: RobotModel =
+            config::parse_toml("built-in phantomx-mk2.toml", PHANTOMX_TOML).expect("the shipped robot file parses");
+        model.validate().expect("the shipped robot file is valid");
+        model
+    }
+}
+
+impl RobotModel {
+    /// Loads a robot file: its keys override those of the default robot.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let source = path.display().to_string();
+        let text = config::read_file(path)?;
+        Self::from_toml_overrides(&source, &text)
+    }
+
+    /// Parses robot-file text whose keys override the default robot's.
+    pub fn from_toml_overrides(source: &str, text: &str) -> Result<Self, ConfigError> {
+        let overrides: toml::Table = config::parse_toml(source, text)?;
+        let mut merged: toml::Table = toml::from_str(PHANTOMX_TOML).expect("the shipped robot file parses");
+        merge_tables(&mut merged, overrides);
+        let model: RobotModel = merged
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::new(source, None, e.message().trim().to_string()))?;
+        model.validate().map_err(|e| e.into_config_error(source))?;
+        Ok(model)
+    }
+
+    /// Checks every value; the error names the key.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        let g = &self.geometry;
+        config::positive("geometry.coxa_length_m", g.coxa_length_m)?;
+        config::positive("geometry.femur_length_m", g.femur_length_m)?;
+        config::positive("geometry.tibia_length_m", g.tibia_length_m)?;
+        config::positive("geometry.foot_radius_m", g.foot_radius_m)?;
+        config::all_positive("body.size_m", &self.body.size_m)?;
+        config::positive("body.mass_kg", self.body.mass_kg)?;
+        config::positive("links.coxa_mass_kg", self.links.coxa_mass_kg)?;
+        config::positive("links.femur_mass_kg", self.links.femur_mass_kg)?;
+        config::positive("links.tibia_mass_kg", self.links.tibia_mass_kg)?;
+        config::positive("links.radius_m", self.links.radius_m)?;
+        for (key, [min, max]) in [
+            ("joint_limits.coxa_deg", self.joint_limits.coxa_deg),
+            ("joint_limits.femur_deg", self.joint_limits.femur_deg),
+            ("joint_limits.tibia_deg", self.joint_limits.tibia_deg),
+        ] {
+            config::all_finite(key, &[min, max])?;
+            if !(min < max && min >= -150.0 && max <= 150.0) {
+                return Err(Invalid::new(
+                    key,
+                    format!("must be [min, max] with -150 <= min < max <= 150 (the servo's range), got [{min}, {max}]"),
+                ));
+            }
+        }
+        config::positive("stance.foot_reach_m", self.stance.foot_reach_m)?;
+        config::positive("stance.body_height_m", self.stance.body_height_m)?;
+        self.servo.validate()?;
+        if self.legs.len() != NUM_LEGS {
+            return Err(Invalid::new("legs", format!("must list 6 legs, got {}", self.legs.len())));
+        }
+        let mut ids = Vec::new();
+        for (i, (mount, expected)) in self.legs.iter().zip(LegId::ALL).enumerate() {
+            let key = format!("legs[{i}]");
+            if mount.leg != expected {
+                return Err(Invalid::new(
+                    format!("{key}.leg"),
+                    format!("legs must be listed in the order LF, LM, LR, RF, RM, RR: expected {expected}, got {}", mount.leg),
+                ));
+            }
+            config::all_finite(&format!("{key}.mount_m"), &mount.mount_m)?;
+            config::finite(&format!("{key}.mount_yaw_deg"), mount.mount_yaw_deg)?;
+            for (j, &id) in mount.servo_ids.iter().enumerate() {
+                if id > 253 || ids.contains(&id) {
+                    return Err(Invalid::new(
+                        format!("{key}.servo_ids[{j}]"),
+                        format!("servo ID {id} is out of 0..=253 or used twice"),
+                    ));
+                }
+                ids.push(id);
+            }
+            for (j, &dir) in mount.servo_directions.iter().enumerate() {
+                if dir != 1 && dir != -1 {
+                    return Err(Invalid::new(format!("{key}.servo_directions[{j}]"), format!("must be 1 or -1, got {dir}")));
+                }
+            }
+        }
+        for leg in LegId::ALL {
+            if let Err(e) = self.leg_geometry(leg).inverse(&self.stance_foot(leg)) {
+                return Err(Invalid::new("stance", format!("the default stance of {leg} is not reachable: {e}")));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn mount(&self, leg: LegId) -> &LegMount {
+        &self.legs[leg.index()]
+    }
+
+    /// Kinematic model of one leg.
+    pub fn leg_geometry(&self, leg: LegId) -> LegGeometry {
+        let mount = self.mount(leg);
+        let limits = &self.joint_limits;
+        let rad = |[a, b]: [f64; 2]| [a.to_radians(), b.to_radians()];
+        LegGeometry {
+            mount_m: Vector3::from(mount.mount_m),
+            mount_yaw_rad: mount.mount_yaw_deg.to_radians(),
+            coxa_m: self.geometry.coxa_length_m,
+            femur_m: self.geometry.femur_length_m,
+            tibia_m: self.geometry.tibia_length_m,
+            limits_rad: [rad(limits.coxa_deg), rad(limits.femur_deg), rad(limits.tibia_deg)],
+        }
+    }
+
+    /// Foot position of the default stance, in the body frame.
+    pub fn stance_foot(&self, leg: LegId) -> Vector3<f64> {
+        let mount = self.mount(leg);
+        let yaw = mount.mount_yaw_deg.to_radians();
+        Vector3::from(mount.mount_m)
+            + Vector3::new(yaw.cos(), yaw.sin(), 0.0) * self.stance.foot_reach_m
+            - Vector3::new(0.0, 0.0, self.stance.body_height_m)
+    }
+
+    /// Joint angles of the default stance (validated to exist).
+    pub fn stance_angles(&self, leg: LegId) -> LegAngles {
+        self.leg_geometry(leg)
+            .inverse(&self.stance_foot(leg))
+            .expect("validated robot models have a reachable stance")
+    }
+
+    /// Mass of one leg's links (the coxa servo is counted in the body).
+    pub fn leg_mass_kg(&self) -> f64 {
+        self.links.coxa_mass_kg + self.links.femur_mass_kg + self.links.tibia_mass_kg
+    }
+
+    pub fn total_mass_kg(&self) -> f64 {
+        self.body.mass_kg + NUM_LEGS as f64 * self.leg_mass_kg()
+    }
+}
+
+/// Deep merge: tables merge key by key, anything else is replaced.
+fn merge_tables(base: &mut toml::Table, overrides: toml::Table) {
+    for (key, value) in overrides {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(base_table)), toml::Value::Table(over_table)) => {
+                merge_tables(base_table, over_table)
+            }
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_the_phantomx() {
+        let robot = RobotModel::default();
+        assert_eq!(robot.mount(LegId::RM).servo_ids, [14, 16, 18]);
+        assert_eq!(robot.mount(LegId::LF).servo_ids, [1, 3, 5]);
+        assert!((robot.total_mass_kg() - 1.99).abs() < 1e-9);
+        assert_eq!(robot.geometry.tibia_length_m, 0.133);
+    }
+
+    #[test]
+    fn stance_is_hand_computed() {
+        // Left middle leg: mount (0, 0.1, 0), pointing +y; foot 0.13 m out, 0.1 m down.
+        let robot = RobotModel::default();
+        let foot = robot.stance_foot(LegId::LM);
+        assert!((foot - Vector3::new(0.0, 0.23, -0.1)).norm() < 1e-12);
+        // Planar: radial 0.078, drop 0.1, d = 0.12682 m.
+        // cos(tibia) = (0.016084 - 0.004356 - 0.017689) / 0.017556 = -0.33954 -> 109.849 deg;
+        // femur = atan2(0.1, 0.078) - atan2(0.125098, 0.020841) = 52.047 - 80.542 = -28.496 deg.
+        let [coxa, femur, tibia] = robot.stance_angles(LegId::LM);
+        assert!(coxa.abs() < 1e-12);
+        assert!((tibia.to_degrees() - 109.849).abs() < 0.001, "{}", tibia.to_degrees());
+        assert!((femur.to_degrees() + 28.496).abs() < 0.001, "{}", femur.to_degrees());
+    }
+
+    #[test]
+    fn a_robot_file_overrides_only_its_keys() {
+        let robot = RobotModel::from_toml_overrides("heavy.toml", "[body]\nmass_kg = 2.5\n").unwrap();
+        assert_eq!(robot.body.mass_kg, 2.5);
+        assert_eq!(robot.body.size_m, RobotModel::default().body.size_m);
+    }
+
+    #[test]
+    fn bad_robot_files_name_the_key() {
+        let err = RobotModel::from_toml_overrides("r.toml", "[body]\nmas_kg = 2.5\n").unwrap_err();
+        assert!(err.to_string().contains("mas_kg"), "{err}");
+        let err = RobotModel::from_toml_overrides("r.toml", "[body]\nmass_kg = -1.0\n").unwrap_err();
+        assert_eq!(err.key.as_deref(), Some("body.mass_kg"), "{err}");
+        let err = RobotModel::from_toml_overrides("r.toml", "[body]\nmass_kg = nan\n").unwrap_err();
+        assert_eq!(err.key.as_deref(), Some("body.mass_kg"), "{err}");
+        let err = RobotModel::from_toml_overrides("r.toml", "[stance]\nfoot_reach_m = 0.5\n").unwrap_err();
+        assert_eq!(err.key.as_deref(), Some("stance"), "{err}");
+        let err = RobotModel::from_toml_overrides("r.toml", "[servo]\ncompliance_slope_units = 3\n").unwrap_err();
+        assert_eq!(err.key.as_deref(), Some("servo.compliance_slope_units"), "{err}");
+    }
+}
