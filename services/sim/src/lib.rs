@@ -1,0 +1,10 @@
+//! The physics simulator of the PhantomX: a rapier3d world whose 18 joints
+//! are driven like AX-12A servos, offered to the controller through the same
+//! iceoryx2 services as the real bus master.
+
+pub mod readout;
+pub mod robot_body;
+pub mod servo_drive;
+pub mod stand;
+pub mod terrain;
+pub mod world;

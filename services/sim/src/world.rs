@@ -1,0 +1,450 @@
+//! The simulated robot on its terrain: one physics world, stepped a tick at a
+//! time, with AX-12A drives on all 18 joints.
+
+use crate::robot_body::{self, RobotHandles};
+use crate::servo_drive::{self, MotorSetting};
+use crate::terrain;
+use hexapod_shared::ax12;
+use hexapod_shared::legs::{LegId, NUM_JOINTS, NUM_LEGS};
+use hexapod_shared::plane::Plane;
+use hexapod_shared::robot::RobotModel;
+use hexapod_shared::scenario::Scenario;
+use hexapod_shared::{GRAVITY_M_S2, TICK_S};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use rapier3d::prelude::*;
+
+/// Physics settings. Defaults: see `Default`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhysicsSettings {
+    /// Physics steps per 33 ms tick.
+    pub substeps: usize,
+    /// Solver iterations per step.
+    pub solver_iterations: usize,
+}
+
+impl Default for PhysicsSettings {
+    /// 11 steps of 3 ms and 4 solver iterations: the foot contacts and the
+    /// servo springs (implicit in rapier) stay stable and a standing robot's
+    /// forces sum to its weight; see the note in README for the measurements.
+    fn default() -> Self {
+        Self {
+            substeps: 11,
+            solver_iterations: 4,
+        }
+    }
+}
+
+/// What the world measured during one tick (averages over its physics steps).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickTruth {
+    pub foot_force_n: [[f32; 3]; NUM_LEGS],
+    pub foot_contact: [bool; NUM_LEGS],
+    pub servo_torque_nm: [f32; NUM_JOINTS],
+    /// Present Load register values at the end of the tick.
+    pub load_raw: [u16; NUM_JOINTS],
+    pub body_contact: bool,
+    pub shin_contact: bool,
+}
+
+pub struct World {
+    physics: PhysicsWorld,
+    robot: RobotModel,
+    handles: RobotHandles,
+    terrain: Vec<ColliderHandle>,
+    multibody: MultibodyIndex,
+    /// Link id of each joint's link inside the multibody.
+    link_ids: [usize; NUM_JOINTS],
+    goals_units: [u16; NUM_JOINTS],
+    torque_enabled: [bool; NUM_JOINTS],
+    settings: PhysicsSettings,
+    time_s: f64,
+    steps: u64,
+}
+
+/// Gap left under the lowest foot when the robot is placed, so that it
+/// starts just above the terrain and settles onto it.
+const DROP_GAP_M: f64 = 0.002;
+
+impl World {
+    /// The robot in its default stance, standing on the terrain under the
+    /// scenario's start position, its servos holding the stance.
+    pub fn new(robot: &RobotModel, scenario: &Scenario, settings: PhysicsSettings) -> World {
+        let mut physics = PhysicsWorld::new();
+        physics.gravity = Vector::new(0.0, 0.0, -GRAVITY_M_S2 as f32);
+        physics.integration_parameters.dt = (TICK_S / settings.substeps as f64) as f32;
+        physics.integration_parameters.num_solver_iterations = settings.solver_iterations;
+        let terrain = terrain::build(scenario, &mut physics.colliders);
+
+        let stance: Vec<[f64; 3]> = LegId::ALL.iter().map(|&leg| robot.stance_angles(leg)).collect();
+        let body_pose = place_on_terrain(robot, scenario, &physics.colliders, &terrain);
+        let handles = robot_body::build(
+            robot,
+            body_pose,
+            &mut physics.bodies,
+            &mut physics.colliders,
+            &mut physics.multibody_joints,
+        );
+        let multibody = physics
+            .multibody_joints
+            .rigid_body_link(handles.body)
+            .expect("the body roots the multibody")
+            .multibody;
+        let mb = physics.multibody_joints.get_multibody_mut(multibody).expect("multibody exists");
+        mb.set_self_contacts_enabled(false);
+        let mut link_ids = [0usize; NUM_JOINTS];
+        for (i, link) in handles.links.iter().enumerate() {
+            link_ids[i] = physics.multibody_joints.rigid_body_link(*link).expect("link in multibody").id;
+        }
+
+        let mut goals_units = [ax12::CENTRE_UNITS; NUM_JOINTS];
+        for (leg, angles) in LegId::ALL.iter().zip(&stance) {
+            for (j, angle) in angles.iter().enumerate() {
+                goals_units[leg.index() * 3 + j] = ax12::rad_to_units(*angle);
+            }
+        }
+        let mut world = World {
+            physics,
+            robot: robot.clone(),
+            handles,
+            terrain,
+            multibody,
+            link_ids,
+            goals_units,
+            torque_enabled: [true; NUM_JOINTS],
+            settings,
+            time_s: 0.0,
+            steps: 0,
+        };
+        world.configure_servo_dofs();
+        let angles: Vec<f64> = stance.iter().flatten().copied().collect();
+        world.set_joint_angles(&angles.try_into().expect("18 angles"));
+        world
+    }
+
+    /// Armature (reflected rotor inertia), back-EMF damping and gearbox
+    /// friction on the 18 servo DoFs; nothing on the free root.
+    fn configure_servo_dofs(&mut self) {
+        let servo = &self.robot.servo;
+        let (armature, damping, friction) = (
+            servo.armature_kg_m2 as f32,
+            servo.back_emf_damping_nm_s_per_rad() as f32,
+            servo.friction_torque_nm as f32,
+        );
+        let mb = self.multibody_mut();
+        mb.damping_mut().fill(0.0);
+        mb.armature_mut().fill(0.0);
+        mb.frictions_mut().fill(0.0);
+        let dofs: Vec<usize> = mb.links().skip(1).map(|l| l.assembly_id()).collect();
+        for dof in dofs {
+            mb.damping_mut()[dof] = damping;
+            mb.armature_mut()[dof] = armature;
+            mb.frictions_mut()[dof] = friction;
+        }
+    }
+
+    fn multibody(&self) -> &Multibody {
+        self.physics
+            .multibody_joints
+            .get_multibody(self.multibody)
+            .expect("multibody exists")
+    }
+
+    fn multibody_mut(&mut self) -> &mut Multibody {
+        self.physics
+            .multibody_joints
+            .get_multibody_mut(self.multibody)
+            .expect("multibody exists")
+    }
+
+    /// Puts every joint at the given angle (used for placement and tests),
+    /// with all velocities zero.
+    pub fn set_joint_angles(&mut self, angles_rad: &[f64; NUM_JOINTS]) {
+        let link_ids = self.link_ids;
+        let mb = self
+            .physics
+            .multibody_joints
+            .get_multibody_mut(self.multibody)
+            .expect("multibody exists");
+        // Make sure the root is a free joint before counting DoFs.
+        mb.forward_kinematics(&self.physics.bodies, true);
+        let mut disp = vec![0.0f32; mb.ndofs()];
+        for (i, &link_id) in link_ids.iter().enumerate() {
+            let link = mb.link(link_id).expect("link");
+            disp[link.assembly_id()] = angles_rad[i] as f32 - link.joint().coords()[3];
+        }
+        mb.apply_displacements(&disp);
+        mb.generalized_velocity_mut().fill(0.0);
+        mb.forward_kinematics(&self.physics.bodies, true);
+        mb.update_rigid_bodies(&mut self.physics.bodies, true);
+    }
+
+    /// True angle of a joint.
+    pub fn joint_angle_rad(&self, joint: usize) -> f64 {
+        let mb = self.multibody();
+        f64::from(mb.link(self.link_ids[joint]).expect("link").joint().coords()[3])
+    }
+
+    /// True angular velocity of a joint.
+    pub fn joint_velocity_rad_s(&self, joint: usize) -> f64 {
+        let mb = self.multibody();
+        let link = mb.link(self.link_ids[joint]).expect("link");
+        f64::from(mb.joint_velocity(link)[0])
+    }
+
+    /// Sets a goal in servo units; clamped to the joint's limits as a real
+    /// servo's angle-limit registers would.
+    pub fn set_goal_units(&mut self, joint: usize, goal_units: u16) {
+        let (leg, kind) = hexapod_shared::legs::joint_of_index(joint).expect("joint index < 18");
+        let [min, max] = self.robot.leg_geometry(leg).limits_rad[kind as usize];
+        let lo = ax12::rad_to_units(min);
+        let hi = ax12::rad_to_units(max);
+        self.goals_units[joint] = goal_units.clamp(lo, hi);
+    }
+
+    pub fn goal_units(&self, joint: usize) -> u16 {
+        self.goals_units[joint]
+    }
+
+    pub fn set_torque_enabled(&mut self, joint: usize, enabled: bool) {
+        self.torque_enabled[joint] = enabled;
+    }
+
+    pub fn torque_enabled(&self, joint: usize) -> bool {
+        self.torque_enabled[joint]
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    pub fn physics_steps(&self) -> u64 {
+        self.steps
+    }
+
+    pub fn robot(&self) -> &RobotModel {
+        &self.robot
+    }
+
+    pub fn settings(&self) -> PhysicsSettings {
+        self.settings
+    }
+
+    /// Body pose in the world: position and orientation.
+    pub fn body_pose(&self) -> (Vector3<f64>, UnitQuaternion<f64>) {
+        let pose = self.physics.bodies[self.handles.body].position();
+        let t = pose.translation;
+        let q = pose.rotation;
+        let quat = nalgebra::Quaternion::new(f64::from(q.w), f64::from(q.x), f64::from(q.y), f64::from(q.z));
+        (
+            Vector3::new(f64::from(t.x), f64::from(t.y), f64::from(t.z)),
+            UnitQuaternion::from_quaternion(quat),
+        )
+    }
+
+    pub fn body_velocity_m_s(&self) -> Vector3<f64> {
+        let v = self.physics.bodies[self.handles.body].linvel();
+        Vector3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z))
+    }
+
+    /// Angle between the body's z axis and the vertical.
+    pub fn tilt_deg(&self) -> f64 {
+        let (_, q) = self.body_pose();
+        let z = q * Vector3::z();
+        z.z.clamp(-1.0, 1.0).acos().to_degrees()
+    }
+
+    /// Terrain height under a point.
+    pub fn terrain_height_m(&self, x: f64, y: f64) -> f64 {
+        f64::from(terrain::height_at(&self.physics.colliders, &self.terrain, x as f32, y as f32))
+    }
+
+    /// Total mass of the simulated robot, as rapier sees it.
+    pub fn robot_mass_kg(&self) -> f64 {
+        std::iter::once(self.handles.body)
+            .chain(self.handles.links)
+            .map(|h| f64::from(self.physics.bodies[h].mass()))
+            .sum()
+    }
+
+    /// Advances one 33 ms tick with the current goals.
+    pub fn step_tick(&mut self) -> TickTruth {
+        let n = self.settings.substeps;
+        let dt = f64::from(self.physics.integration_parameters.dt);
+        let mut force_sum = [[0.0f64; 3]; NUM_LEGS];
+        let mut torque_sum = [0.0f64; NUM_JOINTS];
+        let mut truth = TickTruth::default();
+        let mut settings = [MotorSetting::Off; NUM_JOINTS];
+        for _ in 0..n {
+            self.apply_drives(&mut settings);
+            self.physics.step();
+            self.steps += 1;
+            for (j, setting) in settings.iter().enumerate() {
+                let angle = self.joint_angle_rad(j);
+                let velocity = self.joint_velocity_rad_s(j);
+                torque_sum[j] += servo_drive::output_torque_nm(&self.robot.servo, setting, angle, velocity);
+            }
+            for leg in 0..NUM_LEGS {
+                let (impulse, touching) = self.contact_impulse(self.handles.feet[leg]);
+                for k in 0..3 {
+                    force_sum[leg][k] += impulse[k];
+                }
+                truth.foot_contact[leg] |= touching;
+            }
+            truth.body_contact |= self.contact_impulse(self.handles.body_collider).1;
+            truth.shin_contact |= self.handles.shins.iter().any(|&c| self.contact_impulse(c).1);
+        }
+        self.time_s += TICK_S;
+        let tick_s = dt * n as f64;
+        for leg in 0..NUM_LEGS {
+            truth.foot_force_n[leg] = force_sum[leg].map(|f| (f / tick_s) as f32);
+        }
+        for j in 0..NUM_JOINTS {
+            truth.servo_torque_nm[j] = (torque_sum[j] / n as f64) as f32;
+            truth.load_raw[j] = servo_drive::present_load_raw(&self.robot.servo, &settings[j], self.joint_angle_rad(j));
+        }
+        truth
+    }
+
+    /// Sets every joint motor from the drive law for this physics step.
+    fn apply_drives(&mut self, settings: &mut [MotorSetting; NUM_JOINTS]) {
+        for (j, setting) in settings.iter_mut().enumerate() {
+            *setting = servo_drive::motor_setting(
+                &self.robot.servo,
+                self.goals_units[j],
+                self.joint_angle_rad(j),
+                self.torque_enabled[j],
+            );
+        }
+        let link_ids = self.link_ids;
+        let mb = self.multibody_mut();
+        for (j, setting) in settings.iter().enumerate() {
+            let data = &mut mb.link_mut(link_ids[j]).expect("link").joint.data;
+            match *setting {
+                MotorSetting::Off => {
+                    data.set_motor(JointAxis::AngX, 0.0, 0.0, 0.0, 0.0);
+                    data.set_motor_max_force(JointAxis::AngX, 0.0);
+                }
+                MotorSetting::Spring {
+                    target_rad,
+                    stiffness_nm_per_rad,
+                    max_torque_nm,
+                } => {
+                    data.set_motor(JointAxis::AngX, target_rad as f32, 0.0, stiffness_nm_per_rad as f32, 0.0);
+                    data.set_motor_max_force(JointAxis::AngX, max_torque_nm as f32);
+                }
+                MotorSetting::Constant { torque_nm } => {
+                    // A velocity motor asking for far more than it may give
+                    // saturates at its max force: a constant torque.
+                    let toward = 1.0e3f32.copysign(torque_nm as f32);
+                    data.set_motor(JointAxis::AngX, 0.0, toward, 0.0, 1.0e3);
+                    data.set_motor_max_force(JointAxis::AngX, torque_nm.abs() as f32);
+                }
+            }
+        }
+    }
+
+    /// Impulse of the last physics step on a collider from the terrain, and
+    /// whether it touches at all.
+    fn contact_impulse(&self, collider: ColliderHandle) -> ([f64; 3], bool) {
+        let mut impulse = [0.0f64; 3];
+        let mut touching = false;
+        for pair in self.physics.narrow_phase.contact_pairs_with(collider) {
+            if !pair.has_any_active_contact() {
+                continue;
+            }
+            touching = true;
+            // The pair's impulse pushes collider2 away from collider1.
+            let sign = if pair.collider2 == collider { 1.0 } else { -1.0 };
+            let total = pair.total_impulse();
+            impulse[0] += sign * f64::from(total.x);
+            impulse[1] += sign * f64::from(total.y);
+            impulse[2] += sign * f64::from(total.z);
+        }
+        (impulse, touching)
+    }
+}
+
+/// Body pose for the default stance over the terrain at the scenario's
+/// start: the body parallel to the least-squares plane through the terrain
+/// under the six feet (the paper's levelling), the lowest foot just above it.
+fn place_on_terrain(robot: &RobotModel, scenario: &Scenario, colliders: &ColliderSet, terrain: &[ColliderHandle]) -> Pose {
+    let start = &scenario.start;
+    let heading = Rotation3::from_axis_angle(&Vector3::z_axis(), start.yaw_deg.to_radians());
+    let centre = Vector3::new(start.x_m, start.y_m, 0.0);
+    let feet: Vec<Vector3<f64>> = LegId::ALL.iter().map(|&leg| robot.stance_foot(leg)).collect();
+    let ground = |p: &Vector3<f64>| f64::from(terrain::height_at(colliders, terrain, p.x as f32, p.y as f32));
+    let mut rotation: Matrix3<f64> = *heading.matrix();
+    // Two passes: the footprint moves a little once the body is tilted.
+    for _ in 0..2 {
+        // Terrain under each foot, in the heading frame.
+        let samples: Vec<Vector3<f64>> = feet
+            .iter()
+            .map(|f| {
+                let world = centre + rotation * f;
+                let local = heading.inverse() * (world - centre);
+                Vector3::new(local.x, local.y, ground(&world))
+            })
+            .collect();
+        let plane = Plane::fit(&samples).unwrap_or(Plane { a: 0.0, b: 0.0, c: 0.0 });
+        rotation = heading.matrix() * plane.rotation();
+    }
+    let lift = feet
+        .iter()
+        .map(|f| {
+            let world = centre + rotation * f;
+            ground(&world) - world.z
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    let position = centre + Vector3::new(0.0, 0.0, lift + DROP_GAP_M);
+    let q = UnitQuaternion::from_matrix(&rotation);
+    let rot = Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32);
+    Pose::from_parts(Vector::new(position.x as f32, position.y as f32, position.z as f32), rot)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flat() -> Scenario {
+        Scenario::resolve("flat").unwrap()
+    }
+
+    #[test]
+    fn rapier_links_follow_the_shared_kinematics() {
+        // Where rapier puts each foot link must be where our FK says.
+        let robot = RobotModel::default();
+        let mut world = World::new(&robot, &flat(), PhysicsSettings::default());
+        let angles: [f64; NUM_JOINTS] = std::array::from_fn(|j| [0.3, -0.4, 1.2][j % 3] * if j < 9 { 1.0 } else { -0.5 });
+        world.set_joint_angles(&angles);
+        let (p, q) = world.body_pose();
+        for leg in LegId::ALL {
+            let i = leg.index() * 3;
+            let foot_body = robot.leg_geometry(leg).forward(&[angles[i], angles[i + 1], angles[i + 2]]);
+            let tibia_link = world.physics.bodies[world.handles.links[i + 2]].position();
+            let out = robot.leg_geometry(leg).outward(angles[i]);
+            // The tibia link's frame origin is the tibia joint; the foot is
+            // along the tibia; compare the joint positions instead.
+            let points = robot.leg_geometry(leg).points(&[angles[i], angles[i + 1], angles[i + 2]]);
+            let expect = p + q * points.tibia_joint;
+            let got = Vector3::new(
+                f64::from(tibia_link.translation.x),
+                f64::from(tibia_link.translation.y),
+                f64::from(tibia_link.translation.z),
+            );
+            assert!((got - expect).norm() < 1e-5, "{leg}: {got} vs {expect} (foot {foot_body}, out {out})");
+            for j in 0..3 {
+                assert!((world.joint_angle_rad(i + j) - angles[i + j]).abs() < 1e-6);
+            }
+        }
+    }
+
+    #[test]
+    fn placed_with_the_lowest_foot_just_above_flat_ground() {
+        let robot = RobotModel::default();
+        let world = World::new(&robot, &flat(), PhysicsSettings::default());
+        let (p, q) = world.body_pose();
+        assert!((p.z - (robot.stance.body_height_m + DROP_GAP_M)).abs() < 1e-5, "{p}");
+        assert!(q.angle() < 1e-6);
+        assert!((world.robot_mass_kg() - robot.total_mass_kg()).abs() < 1e-3);
+    }
+}
