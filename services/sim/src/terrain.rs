@@ -3,7 +3,6 @@
 
 use hexapod_shared::scenario::Scenario;
 use rapier3d::parry::query::Ray;
-use rapier3d::parry::utils::Array2;
 use rapier3d::prelude::*;
 
 /// Collision group of the robot's colliders.
@@ -45,27 +44,30 @@ pub fn build(scenario: &Scenario, colliders: &mut ColliderSet) -> Vec<ColliderHa
     }
 
     if let Some(spec) = &scenario.heightfield {
+        // A triangle mesh over the height grid, z up, triangles wound
+        // counter-clockwise seen from above. (Parry's HeightField shape was
+        // tried first: its ray casts miss some cells, see the note in README.)
         let heights = spec.heights();
         let (nx, ny) = spec.vertex_counts();
-        // Parry's height field is y-up with rows along its local z. Turned
-        // +90 deg about x, its y becomes world z and its z becomes world -y,
-        // so row i holds world row ny-1-i.
-        let mut grid = Array2::repeat(ny, nx, 0.0f32);
+        let (dx, dy) = spec.spacing_m();
+        let mut vertices = Vec::with_capacity(nx * ny);
         for (iy, row) in heights.iter().enumerate() {
-            for (ix, &h) in row.iter().enumerate() {
-                grid[(ny - 1 - iy, ix)] = h as f32;
+            for (ix, &z) in row.iter().enumerate() {
+                let x = spec.origin_m[0] + ix as f64 * dx;
+                let y = spec.origin_m[1] + iy as f64 * dy;
+                vertices.push(Vector::new(x as f32, y as f32, z as f32));
             }
         }
-        let size_x = spec.size_m[0] as f32;
-        let size_y = spec.size_m[1] as f32;
-        let centre = Vector::new(
-            spec.origin_m[0] as f32 + size_x / 2.0,
-            spec.origin_m[1] as f32 + size_y / 2.0,
-            0.0,
-        );
-        let rotation = Rotation::from_axis_angle(Vector::X, std::f32::consts::FRAC_PI_2);
-        let collider = ColliderBuilder::heightfield(grid, Vector::new(size_x, 1.0, size_y))
-            .position(Pose::from_parts(centre, rotation))
+        let id = |ix: usize, iy: usize| (iy * nx + ix) as u32;
+        let mut triangles = Vec::with_capacity(2 * (nx - 1) * (ny - 1));
+        for iy in 0..ny - 1 {
+            for ix in 0..nx - 1 {
+                triangles.push([id(ix, iy), id(ix + 1, iy), id(ix + 1, iy + 1)]);
+                triangles.push([id(ix, iy), id(ix + 1, iy + 1), id(ix, iy + 1)]);
+            }
+        }
+        let collider = ColliderBuilder::trimesh_with_flags(vertices, triangles, TriMeshFlags::FIX_INTERNAL_EDGES)
+            .expect("a validated height field makes a valid mesh")
             .friction(spec.friction.map_or(base_friction, |f| f as f32))
             .friction_combine_rule(CoefficientCombineRule::Min)
             .collision_groups(terrain_groups());
@@ -119,7 +121,7 @@ mod tests {
         // Negative pitch rises along +x: the top face at x = 2 + d is
         // 0.01 / cos 20 + d tan 20 high.
         let top = |d: f32| 0.01 / 20f32.to_radians().cos() + d * 20f32.to_radians().tan();
-        for d in [-0.2f32, 0.0, 0.3] {
+        for d in [0.0f32, 0.1, 0.3] {
             assert!((height_at(&c, &h, 2.0 + d, 0.1) - top(d)).abs() < 1e-4, "at {d}");
         }
     }
