@@ -145,12 +145,18 @@ impl ServoParams {
             ));
         }
         for (key, value) in [
-            ("servo.compliance_margin_units", self.compliance_margin_units),
+            (
+                "servo.compliance_margin_units",
+                self.compliance_margin_units,
+            ),
             ("servo.punch_units", self.punch_units),
             ("servo.torque_limit_units", self.torque_limit_units),
         ] {
             if value > 1023 {
-                return Err(Invalid::new(key, format!("must be at most 1023, got {value}")));
+                return Err(Invalid::new(
+                    key,
+                    format!("must be at most 1023, got {value}"),
+                ));
             }
         }
         Ok(())
@@ -217,7 +223,10 @@ mod tests {
             compliance_slope_units: 30,
             ..ServoParams::default()
         };
-        assert_eq!(servo.validate().unwrap_err().key, "servo.compliance_slope_units");
+        assert_eq!(
+            servo.validate().unwrap_err().key,
+            "servo.compliance_slope_units"
+        );
         let servo = ServoParams {
             stall_torque_nm: f64::NAN,
             ..ServoParams::default()

@@ -58,8 +58,13 @@ impl Invalid {
 
 /// Reads a file, naming it in the error.
 pub fn read_file(path: &Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path)
-        .map_err(|e| ConfigError::new(path.display().to_string(), None, format!("cannot read: {e}")))
+    std::fs::read_to_string(path).map_err(|e| {
+        ConfigError::new(
+            path.display().to_string(),
+            None,
+            format!("cannot read: {e}"),
+        )
+    })
 }
 
 /// Parses TOML text into `T`. Unknown keys, missing keys and wrong types are
@@ -94,7 +99,10 @@ pub fn positive(key: &str, value: f64) -> Result<(), Invalid> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(Invalid::new(key, format!("must be a finite number > 0, got {value}")))
+        Err(Invalid::new(
+            key,
+            format!("must be a finite number > 0, got {value}"),
+        ))
     }
 }
 
@@ -103,7 +111,10 @@ pub fn non_negative(key: &str, value: f64) -> Result<(), Invalid> {
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {
-        Err(Invalid::new(key, format!("must be a finite number >= 0, got {value}")))
+        Err(Invalid::new(
+            key,
+            format!("must be a finite number >= 0, got {value}"),
+        ))
     }
 }
 
@@ -112,7 +123,10 @@ pub fn finite(key: &str, value: f64) -> Result<(), Invalid> {
     if value.is_finite() {
         Ok(())
     } else {
-        Err(Invalid::new(key, format!("must be a finite number, got {value}")))
+        Err(Invalid::new(
+            key,
+            format!("must be a finite number, got {value}"),
+        ))
     }
 }
 
@@ -165,6 +179,9 @@ mod tests {
         assert_eq!(positive("a", -1.0).unwrap_err().key, "a");
         assert!(positive("a", f64::NAN).is_err());
         assert!(non_negative("a", 0.0).is_ok());
-        assert_eq!(all_finite("v", &[1.0, f64::INFINITY]).unwrap_err().key, "v[1]");
+        assert_eq!(
+            all_finite("v", &[1.0, f64::INFINITY]).unwrap_err().key,
+            "v[1]"
+        );
     }
 }

@@ -1,0 +1,182 @@
+//! iceoryx2 plumbing shared by every process: one node per process and the
+//! one set of service settings that all processes open their services with
+//! (iceoryx2 refuses to open a service with settings beyond its creator's).
+//!
+//! Isolation between systems running side by side is by service name (the
+//! namespace of `ServiceNames`), not by iceoryx2 file prefix: every distinct
+//! prefix leaves a management file behind that only deleting by hand removes.
+
+use crate::services::ServiceNames;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::fmt::Debug;
+
+pub type IpcService = ipc::Service;
+
+/// Every pub-sub service keeps the latest sample for late joiners.
+const HISTORY_SIZE: usize = 1;
+/// Samples a subscriber may queue; older ones are overwritten (safe
+/// overflow), so a slow or stopped reader never blocks a writer.
+const SUBSCRIBER_BUFFER: usize = 8;
+const MAX_PUBLISHERS: usize = 4;
+const MAX_SUBSCRIBERS: usize = 16;
+const MAX_NODES: usize = 24;
+const MAX_LISTENERS: usize = 16;
+const MAX_NOTIFIERS: usize = 8;
+
+/// An error of the IPC layer, with what was being done.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IpcError(pub String);
+
+impl std::fmt::Display for IpcError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for IpcError {}
+
+fn err(what: impl std::fmt::Display, e: impl Debug) -> IpcError {
+    IpcError(format!("{what}: {e:?}"))
+}
+
+/// One process's connection to the system.
+pub struct Ipc {
+    pub node: Node<IpcService>,
+    pub names: ServiceNames,
+}
+
+impl Ipc {
+    /// A node called `process` for the services of `names`. Signals are left
+    /// to the process (ctrlc); resources of dead processes are cleaned up
+    /// first, through iceoryx2's own API.
+    pub fn open(process: &str, names: ServiceNames) -> Result<Ipc, IpcError> {
+        set_log_level_from_env_or(LogLevel::Error);
+        // Explicit defaults: no search for an iceoryx2.toml of the machine.
+        let config = Config::default();
+        let node_name =
+            NodeName::new(process).map_err(|e| err(format!("node name {process}"), e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<IpcService>()
+            .map_err(|e| err(format!("creating iceoryx2 node {process}"), e))?;
+        let ipc = Ipc { node, names };
+        ipc.cleanup_dead_nodes();
+        Ok(ipc)
+    }
+
+    /// Removes what dead processes left behind (their
+    /// nodes, ports and, where they were the last user, services). Returns
+    /// how many dead nodes were cleaned.
+    pub fn cleanup_dead_nodes(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+
+    fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+        ServiceName::new(name).map_err(|e| err(format!("service name {name}"), e))
+    }
+
+    pub fn publisher<T: Debug + ZeroCopySend + 'static>(
+        &self,
+        name: &str,
+    ) -> Result<Publisher<IpcService, T, ()>, IpcError> {
+        let service = self
+            .node
+            .service_builder(&Self::service_name(name)?)
+            .publish_subscribe::<T>()
+            .history_size(HISTORY_SIZE)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(format!("opening service {name}"), e))?;
+        service
+            .publisher_builder()
+            .create()
+            .map_err(|e| err(format!("publisher on {name}"), e))
+    }
+
+    pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
+        &self,
+        name: &str,
+    ) -> Result<Subscriber<IpcService, T, ()>, IpcError> {
+        let service = self
+            .node
+            .service_builder(&Self::service_name(name)?)
+            .publish_subscribe::<T>()
+            .history_size(HISTORY_SIZE)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(format!("opening service {name}"), e))?;
+        service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| err(format!("subscriber on {name}"), e))
+    }
+
+    fn event_service(
+        &self,
+        name: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<IpcService>, IpcError> {
+        self.node
+            .service_builder(&Self::service_name(name)?)
+            .event()
+            .max_listeners(MAX_LISTENERS)
+            .max_notifiers(MAX_NOTIFIERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(format!("opening event service {name}"), e))
+    }
+
+    pub fn notifier(&self, name: &str) -> Result<Notifier<IpcService>, IpcError> {
+        self.event_service(name)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| err(format!("notifier on {name}"), e))
+    }
+
+    pub fn listener(&self, name: &str) -> Result<Listener<IpcService>, IpcError> {
+        self.event_service(name)?
+            .listener_builder()
+            .create()
+            .map_err(|e| err(format!("listener on {name}"), e))
+    }
+}
+
+/// Publishes one sample by copy (our messages are a few hundred bytes).
+pub fn publish<T: Debug + ZeroCopySend + Copy + 'static>(
+    publisher: &Publisher<IpcService, T, ()>,
+    value: T,
+) -> Result<(), IpcError> {
+    let sample = publisher
+        .loan_uninit()
+        .map_err(|e| err("loaning a sample", e))?;
+    sample
+        .write_payload(value)
+        .send()
+        .map(|_| ())
+        .map_err(|e| err("sending a sample", e))
+}
+
+/// The newest sample waiting on a subscriber, if any (older ones are dropped).
+pub fn latest<T: Debug + ZeroCopySend + Copy + 'static>(
+    subscriber: &Subscriber<IpcService, T, ()>,
+) -> Result<Option<T>, IpcError> {
+    let mut newest = None;
+    while let Some(sample) = subscriber
+        .receive()
+        .map_err(|e| err("receiving a sample", e))?
+    {
+        newest = Some(*sample);
+    }
+    Ok(newest)
+}

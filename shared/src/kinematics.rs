@@ -177,7 +177,8 @@ impl LegGeometry {
                 max_m,
             });
         }
-        let cos_tibia = ((distance * distance - lf * lf - lt * lt) / (2.0 * lf * lt)).clamp(-1.0, 1.0);
+        let cos_tibia =
+            ((distance * distance - lf * lf - lt * lt) / (2.0 * lf * lt)).clamp(-1.0, 1.0);
         let tibia = cos_tibia.acos();
         let femur = drop.atan2(radial) - (lt * tibia.sin()).atan2(lf + lt * tibia.cos());
         Ok([coxa, femur, tibia])
@@ -286,7 +287,8 @@ mod tests {
                     let angles = [coxa, femur, tibia];
                     // Only feet outboard of the femur joint: inboard ones are
                     // reached with the coxa turned half round instead.
-                    if leg.femur_m * f64::cos(femur) + leg.tibia_m * f64::cos(femur + tibia) <= 0.0 {
+                    if leg.femur_m * f64::cos(femur) + leg.tibia_m * f64::cos(femur + tibia) <= 0.0
+                    {
                         continue;
                     }
                     let foot = leg.forward(&angles);
@@ -305,15 +307,24 @@ mod tests {
         let far = Vector3::new(0.0, 0.6, 0.0);
         assert!(matches!(leg.inverse(&far), Err(IkError::OutOfReach { .. })));
         let near = Vector3::new(0.0, 0.16, 0.0);
-        assert!(matches!(leg.inverse(&near), Err(IkError::OutOfReach { .. })));
+        assert!(matches!(
+            leg.inverse(&near),
+            Err(IkError::OutOfReach { .. })
+        ));
         // Reachable but 90 deg to the side of the mount: coxa past its 1 rad limit.
         let side = Vector3::new(0.2, 0.1, -0.1);
         match leg.inverse(&side) {
             Err(IkError::JointLimit { joint, .. }) => assert_eq!(joint, JointKind::Coxa),
             other => panic!("expected a coxa limit, got {other:?}"),
         }
-        assert_eq!(leg.inverse(&Vector3::new(f64::NAN, 0.0, 0.0)), Err(IkError::NotFinite));
-        assert_eq!(leg.inverse(&Vector3::new(0.0, 0.1, -0.1)), Err(IkError::OnCoxaAxis));
+        assert_eq!(
+            leg.inverse(&Vector3::new(f64::NAN, 0.0, 0.0)),
+            Err(IkError::NotFinite)
+        );
+        assert_eq!(
+            leg.inverse(&Vector3::new(0.0, 0.1, -0.1)),
+            Err(IkError::OnCoxaAxis)
+        );
     }
 
     #[test]

@@ -22,9 +22,23 @@ pub enum LegId {
 
 impl LegId {
     /// Index order of per-leg arrays and reports.
-    pub const ALL: [LegId; NUM_LEGS] = [LegId::LF, LegId::LM, LegId::LR, LegId::RF, LegId::RM, LegId::RR];
+    pub const ALL: [LegId; NUM_LEGS] = [
+        LegId::LF,
+        LegId::LM,
+        LegId::LR,
+        LegId::RF,
+        LegId::RM,
+        LegId::RR,
+    ];
     /// The paper's metachronal pentapod order.
-    pub const GAIT_ORDER: [LegId; NUM_LEGS] = [LegId::LF, LegId::RR, LegId::LM, LegId::RF, LegId::LR, LegId::RM];
+    pub const GAIT_ORDER: [LegId; NUM_LEGS] = [
+        LegId::LF,
+        LegId::RR,
+        LegId::LM,
+        LegId::RF,
+        LegId::LR,
+        LegId::RM,
+    ];
 
     pub fn index(self) -> usize {
         self as usize

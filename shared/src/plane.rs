@@ -32,9 +32,11 @@ impl Plane {
             atz += row * p.z;
         }
         let abc = ata.lu().solve(&atz)?;
-        abc.iter()
-            .all(|v| v.is_finite())
-            .then(|| Plane { a: abc.x, b: abc.y, c: abc.z })
+        abc.iter().all(|v| v.is_finite()).then(|| Plane {
+            a: abc.x,
+            b: abc.y,
+            c: abc.z,
+        })
     }
 
     /// The paper's eq. (4): columns b_x = [1 0 a], b_y = [-ab, a^2+1, b],
@@ -54,10 +56,17 @@ mod tests {
     use super::*;
 
     fn square(z: impl Fn(f64, f64) -> f64) -> Vec<Vector3<f64>> {
-        [(0.2, 0.15), (0.0, 0.23), (-0.2, 0.15), (0.2, -0.15), (0.0, -0.23), (-0.2, -0.15)]
-            .iter()
-            .map(|&(x, y)| Vector3::new(x, y, z(x, y)))
-            .collect()
+        [
+            (0.2, 0.15),
+            (0.0, 0.23),
+            (-0.2, 0.15),
+            (0.2, -0.15),
+            (0.0, -0.23),
+            (-0.2, -0.15),
+        ]
+        .iter()
+        .map(|&(x, y)| Vector3::new(x, y, z(x, y)))
+        .collect()
     }
 
     #[test]

@@ -87,8 +87,8 @@ pub struct LegMount {
 
 impl Default for RobotModel {
     fn default() -> Self {
-        let model: RobotModel =
-            config::parse_toml("built-in phantomx-mk2.toml", PHANTOMX_TOML).expect("the shipped robot file parses");
+        let model: RobotModel = config::parse_toml("built-in phantomx-mk2.toml", PHANTOMX_TOML)
+            .expect("the shipped robot file parses");
         model.validate().expect("the shipped robot file is valid");
         model
     }
@@ -105,11 +105,12 @@ impl RobotModel {
     /// Parses robot-file text whose keys override the default robot's.
     pub fn from_toml_overrides(source: &str, text: &str) -> Result<Self, ConfigError> {
         let overrides: toml::Table = config::parse_toml(source, text)?;
-        let mut merged: toml::Table = toml::from_str(PHANTOMX_TOML).expect("the shipped robot file parses");
+        let mut merged: toml::Table =
+            toml::from_str(PHANTOMX_TOML).expect("the shipped robot file parses");
         merge_tables(&mut merged, overrides);
-        let model: RobotModel = merged
-            .try_into()
-            .map_err(|e: toml::de::Error| ConfigError::new(source, None, e.message().trim().to_string()))?;
+        let model: RobotModel = merged.try_into().map_err(|e: toml::de::Error| {
+            ConfigError::new(source, None, e.message().trim().to_string())
+        })?;
         model.validate().map_err(|e| e.into_config_error(source))?;
         Ok(model)
     }
@@ -136,7 +137,9 @@ impl RobotModel {
             if !(min < max && min >= -150.0 && max <= 150.0) {
                 return Err(Invalid::new(
                     key,
-                    format!("must be [min, max] with -150 <= min < max <= 150 (the servo's range), got [{min}, {max}]"),
+                    format!(
+                        "must be [min, max] with -150 <= min < max <= 150 (the servo's range), got [{min}, {max}]"
+                    ),
                 ));
             }
         }
@@ -144,7 +147,10 @@ impl RobotModel {
         config::positive("stance.body_height_m", self.stance.body_height_m)?;
         self.servo.validate()?;
         if self.legs.len() != NUM_LEGS {
-            return Err(Invalid::new("legs", format!("must list 6 legs, got {}", self.legs.len())));
+            return Err(Invalid::new(
+                "legs",
+                format!("must list 6 legs, got {}", self.legs.len()),
+            ));
         }
         let mut ids = Vec::new();
         for (i, (mount, expected)) in self.legs.iter().zip(LegId::ALL).enumerate() {
@@ -152,7 +158,10 @@ impl RobotModel {
             if mount.leg != expected {
                 return Err(Invalid::new(
                     format!("{key}.leg"),
-                    format!("legs must be listed in the order LF, LM, LR, RF, RM, RR: expected {expected}, got {}", mount.leg),
+                    format!(
+                        "legs must be listed in the order LF, LM, LR, RF, RM, RR: expected {expected}, got {}",
+                        mount.leg
+                    ),
                 ));
             }
             config::all_finite(&format!("{key}.mount_m"), &mount.mount_m)?;
@@ -168,13 +177,19 @@ impl RobotModel {
             }
             for (j, &dir) in mount.servo_directions.iter().enumerate() {
                 if dir != 1 && dir != -1 {
-                    return Err(Invalid::new(format!("{key}.servo_directions[{j}]"), format!("must be 1 or -1, got {dir}")));
+                    return Err(Invalid::new(
+                        format!("{key}.servo_directions[{j}]"),
+                        format!("must be 1 or -1, got {dir}"),
+                    ));
                 }
             }
         }
         for leg in LegId::ALL {
             if let Err(e) = self.leg_geometry(leg).inverse(&self.stance_foot(leg)) {
-                return Err(Invalid::new("stance", format!("the default stance of {leg} is not reachable: {e}")));
+                return Err(Invalid::new(
+                    "stance",
+                    format!("the default stance of {leg} is not reachable: {e}"),
+                ));
             }
         }
         Ok(())
@@ -195,7 +210,11 @@ impl RobotModel {
             coxa_m: self.geometry.coxa_length_m,
             femur_m: self.geometry.femur_length_m,
             tibia_m: self.geometry.tibia_length_m,
-            limits_rad: [rad(limits.coxa_deg), rad(limits.femur_deg), rad(limits.tibia_deg)],
+            limits_rad: [
+                rad(limits.coxa_deg),
+                rad(limits.femur_deg),
+                rad(limits.tibia_deg),
+            ],
         }
     }
 
@@ -263,13 +282,22 @@ mod tests {
         // femur = atan2(0.1, 0.078) - atan2(0.125098, 0.020841) = 52.047 - 80.542 = -28.496 deg.
         let [coxa, femur, tibia] = robot.stance_angles(LegId::LM);
         assert!(coxa.abs() < 1e-12);
-        assert!((tibia.to_degrees() - 109.849).abs() < 0.001, "{}", tibia.to_degrees());
-        assert!((femur.to_degrees() + 28.496).abs() < 0.001, "{}", femur.to_degrees());
+        assert!(
+            (tibia.to_degrees() - 109.849).abs() < 0.001,
+            "{}",
+            tibia.to_degrees()
+        );
+        assert!(
+            (femur.to_degrees() + 28.496).abs() < 0.001,
+            "{}",
+            femur.to_degrees()
+        );
     }
 
     #[test]
     fn a_robot_file_overrides_only_its_keys() {
-        let robot = RobotModel::from_toml_overrides("heavy.toml", "[body]\nmass_kg = 2.5\n").unwrap();
+        let robot =
+            RobotModel::from_toml_overrides("heavy.toml", "[body]\nmass_kg = 2.5\n").unwrap();
         assert_eq!(robot.body.mass_kg, 2.5);
         assert_eq!(robot.body.size_m, RobotModel::default().body.size_m);
     }
@@ -278,13 +306,21 @@ mod tests {
     fn bad_robot_files_name_the_key() {
         let err = RobotModel::from_toml_overrides("r.toml", "[body]\nmas_kg = 2.5\n").unwrap_err();
         assert!(err.to_string().contains("mas_kg"), "{err}");
-        let err = RobotModel::from_toml_overrides("r.toml", "[body]\nmass_kg = -1.0\n").unwrap_err();
+        let err =
+            RobotModel::from_toml_overrides("r.toml", "[body]\nmass_kg = -1.0\n").unwrap_err();
         assert_eq!(err.key.as_deref(), Some("body.mass_kg"), "{err}");
         let err = RobotModel::from_toml_overrides("r.toml", "[body]\nmass_kg = nan\n").unwrap_err();
         assert_eq!(err.key.as_deref(), Some("body.mass_kg"), "{err}");
-        let err = RobotModel::from_toml_overrides("r.toml", "[stance]\nfoot_reach_m = 0.5\n").unwrap_err();
+        let err = RobotModel::from_toml_overrides("r.toml", "[stance]\nfoot_reach_m = 0.5\n")
+            .unwrap_err();
         assert_eq!(err.key.as_deref(), Some("stance"), "{err}");
-        let err = RobotModel::from_toml_overrides("r.toml", "[servo]\ncompliance_slope_units = 3\n").unwrap_err();
-        assert_eq!(err.key.as_deref(), Some("servo.compliance_slope_units"), "{err}");
+        let err =
+            RobotModel::from_toml_overrides("r.toml", "[servo]\ncompliance_slope_units = 3\n")
+                .unwrap_err();
+        assert_eq!(
+            err.key.as_deref(),
+            Some("servo.compliance_slope_units"),
+            "{err}"
+        );
     }
 }

@@ -80,7 +80,10 @@ impl Scenario {
             return Err(ConfigError::new(
                 name_or_path,
                 None,
-                format!("no such file, and not a built-in scenario ({})", names.join(", ")),
+                format!(
+                    "no such file, and not a built-in scenario ({})",
+                    names.join(", ")
+                ),
             ));
         }
         Scenario::load(path)
@@ -93,7 +96,9 @@ impl Scenario {
 
     pub fn parse(source: &str, text: &str) -> Result<Scenario, ConfigError> {
         let scenario: Scenario = config::parse_toml(source, text)?;
-        scenario.validate().map_err(|e| e.into_config_error(source))?;
+        scenario
+            .validate()
+            .map_err(|e| e.into_config_error(source))?;
         Ok(scenario)
     }
 
@@ -122,12 +127,18 @@ impl Scenario {
             }
             let (nx, ny) = h.vertex_counts();
             if nx < 2 || ny < 2 {
-                return Err(Invalid::new("heightfield.cell_m", "must be at most the height field's size"));
+                return Err(Invalid::new(
+                    "heightfield.cell_m",
+                    "must be at most the height field's size",
+                ));
             }
             if nx * ny > MAX_HEIGHTFIELD_VERTICES {
                 return Err(Invalid::new(
                     "heightfield.cell_m",
-                    format!("gives {} vertices, more than {MAX_HEIGHTFIELD_VERTICES}", nx * ny),
+                    format!(
+                        "gives {} vertices, more than {MAX_HEIGHTFIELD_VERTICES}",
+                        nx * ny
+                    ),
                 ));
             }
         }
@@ -145,7 +156,10 @@ impl HeightfieldSpec {
     /// Vertex spacing along x and y (the cell adjusted to fit the size exactly).
     pub fn spacing_m(&self) -> (f64, f64) {
         let (nx, ny) = self.vertex_counts();
-        (self.size_m[0] / (nx - 1) as f64, self.size_m[1] / (ny - 1) as f64)
+        (
+            self.size_m[0] / (nx - 1) as f64,
+            self.size_m[1] / (ny - 1) as f64,
+        )
     }
 
     /// Heights above z = 0, `heights[iy][ix]` at
@@ -159,7 +173,11 @@ impl HeightfieldSpec {
                     .map(|ix| {
                         let noise = 2.0 * rng.next_f64() - 1.0;
                         let rim = ix == 0 || iy == 0 || ix == nx - 1 || iy == ny - 1;
-                        if rim { 0.0 } else { self.amplitude_m * (1.0 + noise) }
+                        if rim {
+                            0.0
+                        } else {
+                            self.amplitude_m * (1.0 + noise)
+                        }
                     })
                     .collect()
             })
@@ -211,7 +229,10 @@ seed = 7
         assert_eq!(h.vertex_counts(), (21, 21));
         let heights = h.heights();
         assert_eq!(heights, h.heights(), "deterministic");
-        let inner: Vec<f64> = heights[1..20].iter().flat_map(|r| r[1..20].to_vec()).collect();
+        let inner: Vec<f64> = heights[1..20]
+            .iter()
+            .flat_map(|r| r[1..20].to_vec())
+            .collect();
         assert!(inner.iter().all(|&z| (0.0..=0.03).contains(&z)));
         let mean = inner.iter().sum::<f64>() / inner.len() as f64;
         assert!((mean - 0.015).abs() < 0.002, "{mean}");
@@ -234,7 +255,9 @@ seed = 7
         let e = error_of(&format!("{MINIMAL}gaol_x_m = 2\n"));
         assert_eq!(e.key.as_deref(), Some("gaol_x_m"));
         assert!(e.to_string().starts_with("bad.toml: key `gaol_x_m`"), "{e}");
-        let e = error_of(&format!("{MINIMAL}[[box]]\ncenter_m = [0,0,0]\nsize_m = [1,1,1]\ncolour = 3\n"));
+        let e = error_of(&format!(
+            "{MINIMAL}[[box]]\ncenter_m = [0,0,0]\nsize_m = [1,1,1]\ncolour = 3\n"
+        ));
         assert_eq!(e.key.as_deref(), Some("colour"), "{e}");
     }
 
@@ -247,7 +270,9 @@ seed = 7
 
     #[test]
     fn negative_size_and_nan_are_refused() {
-        let e = error_of(&format!("{MINIMAL}[[box]]\ncenter_m = [0,0,0]\nsize_m = [1,-1,1]\n"));
+        let e = error_of(&format!(
+            "{MINIMAL}[[box]]\ncenter_m = [0,0,0]\nsize_m = [1,-1,1]\n"
+        ));
         assert_eq!(e.key.as_deref(), Some("box[0].size_m[1]"), "{e}");
         assert!(e.to_string().contains("-1"), "{e}");
         let e = error_of("name = \"t\"\ngoal_x_m = nan\ntime_limit_s = 10\nfriction = 0.8\n");
@@ -261,6 +286,10 @@ seed = 7
     #[test]
     fn unknown_name_lists_the_built_ins() {
         let e = Scenario::resolve("no-such-course").unwrap_err();
-        assert!(e.to_string().contains("flat, incline, stairs, blocks, rough"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("flat, incline, stairs, blocks, rough"),
+            "{e}"
+        );
     }
 }

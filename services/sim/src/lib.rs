@@ -4,6 +4,7 @@
 
 pub mod readout;
 pub mod robot_body;
+pub mod server;
 pub mod servo_drive;
 pub mod stand;
 pub mod terrain;

@@ -1,14 +1,138 @@
+//! `hexapod-sim`: the physics simulator process.
+
+use clap::{Parser, ValueEnum};
+use hexapod_shared::ipc::Ipc;
 use hexapod_shared::robot::RobotModel;
 use hexapod_shared::scenario::Scenario;
+use hexapod_shared::services::ServiceNames;
+use hexapod_sim::readout::DEFAULT_READS_PER_TICK;
+use hexapod_sim::server::{self, Clock, ServerOptions, Stopped};
+use hexapod_sim::stand;
 use hexapod_sim::world::{PhysicsSettings, World};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let scenario = Scenario::resolve(&args[1]).unwrap();
-    let robot = if args.len() > 2 { RobotModel::load(std::path::Path::new(&args[2])).unwrap() } else { RobotModel::default() };
-    let sub: usize = std::env::var("SUB").ok().map(|s| s.parse().unwrap()).unwrap_or(11);
-    let mut world = World::new(&robot, &scenario, PhysicsSettings { substeps: sub, solver_iterations: 4 });
-    let report = hexapod_sim::stand::run(&mut world, 3.0);
-    println!("{}", serde_json::to_string(&report).unwrap());
-    hexapod_sim::stand::dump(&mut world);
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum ClockArg {
+    /// A tick every 33 ms of wall time; the latest command applies.
+    Realtime,
+    /// Advance only with the command of the current tick, as fast as possible.
+    Lockstep,
+}
+
+/// The PhantomX physics simulator. It stands in for the servo bus: the same
+/// iceoryx2 services as `hexapod-bus`, plus ground truth for judges.
+#[derive(Debug, Parser)]
+#[command(name = "hexapod-sim", version)]
+struct Args {
+    /// Terrain: a built-in name (flat, incline, stairs, blocks, rough) or a scenario file.
+    #[arg(long, default_value = "flat")]
+    scenario: String,
+    /// Robot file whose keys override the PhantomX defaults.
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Stand check: hold the default stance for this many simulated seconds,
+    /// print a JSON report as the last line and exit (no other process needed).
+    #[arg(long, value_name = "SECONDS")]
+    stand: Option<f64>,
+    /// Clock mode when serving.
+    #[arg(long, value_enum, default_value = "realtime")]
+    clock: ClockArg,
+    /// Servos whose present position is refreshed per tick (the bus's read limit).
+    #[arg(long, default_value_t = DEFAULT_READS_PER_TICK)]
+    reads_per_tick: usize,
+    /// Physics steps per 33 ms tick.
+    #[arg(long, default_value_t = PhysicsSettings::default().substeps)]
+    substeps: usize,
+    /// Solver iterations per physics step.
+    #[arg(long, default_value_t = PhysicsSettings::default().solver_iterations)]
+    solver_iterations: usize,
+    /// Stop after this many ticks.
+    #[arg(long)]
+    max_ticks: Option<u64>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("hexapod-sim: error: {message}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let scenario = Scenario::resolve(&args.scenario).map_err(|e| e.to_string())?;
+    let robot = match &args.robot {
+        Some(path) => RobotModel::load(path).map_err(|e| e.to_string())?,
+        None => RobotModel::default(),
+    };
+    if args.substeps == 0 || args.solver_iterations == 0 {
+        return Err("--substeps and --solver-iterations must be at least 1".into());
+    }
+    if args.reads_per_tick > hexapod_shared::legs::NUM_JOINTS {
+        return Err(format!(
+            "--reads-per-tick must be at most 18, got {}",
+            args.reads_per_tick
+        ));
+    }
+    let settings = PhysicsSettings {
+        substeps: args.substeps,
+        solver_iterations: args.solver_iterations,
+    };
+    let mut world = World::new(&robot, &scenario, settings);
+
+    if let Some(seconds) = args.stand {
+        if !(seconds.is_finite() && seconds > 0.0) {
+            return Err(format!(
+                "--stand must be a positive number of seconds, got {seconds}"
+            ));
+        }
+        let report = stand::run(&mut world, seconds);
+        println!(
+            "{}",
+            serde_json::to_string(&report).map_err(|e| e.to_string())?
+        );
+        return Ok(());
+    }
+
+    let shutdown = Arc::new(AtomicBool::new(false));
+    let flag = shutdown.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+        .map_err(|e| format!("installing the signal handler: {e}"))?;
+    let names = ServiceNames::from_env()?;
+    let ipc = Ipc::open("sim", names).map_err(|e| e.to_string())?;
+    let options = ServerOptions {
+        clock: match args.clock {
+            ClockArg::Realtime => Clock::RealTime,
+            ClockArg::Lockstep => Clock::Lockstep,
+        },
+        reads_per_tick: args.reads_per_tick,
+        max_ticks: args.max_ticks,
+    };
+    eprintln!(
+        "hexapod-sim: scenario {}, {:?} clock, {} reads per tick, namespace {}",
+        scenario.name,
+        args.clock,
+        args.reads_per_tick,
+        ipc.names.namespace()
+    );
+    let (stopped, summary) =
+        server::serve(&mut world, &ipc, options, &shutdown).map_err(|e| e.to_string())?;
+    eprintln!(
+        "hexapod-sim: stopped ({}) after {} ticks, {:.2} s simulated, {} goals refused, {} late ticks",
+        match stopped {
+            Stopped::Shutdown => "shutdown",
+            Stopped::MaxTicks => "tick limit",
+        },
+        summary.ticks,
+        world.time_s(),
+        summary.rejected_goals,
+        summary.late_ticks
+    );
+    Ok(())
 }

@@ -45,7 +45,12 @@ impl Readout {
     /// Reads the servos of `read_list` in order, skipping repeats and bad
     /// indices, up to the per-tick limit. `sample(joint)` gives the servo's
     /// present position and load at this moment.
-    pub fn read_listed(&mut self, tick: u64, read_list: &[u8], mut sample: impl FnMut(usize) -> (u16, u16)) {
+    pub fn read_listed(
+        &mut self,
+        tick: u64,
+        read_list: &[u8],
+        mut sample: impl FnMut(usize) -> (u16, u16),
+    ) {
         let mut done = [false; NUM_JOINTS];
         for &joint in read_list {
             let joint = usize::from(joint);
@@ -117,7 +122,10 @@ mod tests {
         let fresh: Vec<usize> = (0..NUM_JOINTS).filter(|&j| state.servos[j].fresh).collect();
         assert_eq!(fresh, [4, 9]);
         assert_eq!(state.servos[4].present_units, 604);
-        assert_eq!(state.servos[12].present_units, 512, "12 keeps its start-up value");
+        assert_eq!(
+            state.servos[12].present_units, 512,
+            "12 keeps its start-up value"
+        );
         assert_eq!(state.servos[12].age_ticks(1), Some(1));
         assert_eq!(state.servos[9].load_raw, 7);
     }

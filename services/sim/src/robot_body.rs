@@ -45,7 +45,12 @@ pub fn build(
     colliders: &mut ColliderSet,
     multibodies: &mut MultibodyJointSet,
 ) -> RobotHandles {
-    let dynamic = |pose: Pose| RigidBodyBuilder::dynamic().pose(pose).can_sleep(false).build();
+    let dynamic = |pose: Pose| {
+        RigidBodyBuilder::dynamic()
+            .pose(pose)
+            .can_sleep(false)
+            .build()
+    };
     let body = bodies.insert(dynamic(body_pose));
     let [sx, sy, sz] = robot.body.size_m.map(|s| s as f32 / 2.0);
     let body_collider = colliders.insert_with_parent(
@@ -72,9 +77,27 @@ pub fn build(
         let mount = to_vec(geometry.mount_m);
         // (joint, anchor on the parent, axis, link length, link mass)
         let segments = [
-            (JointKind::Coxa, mount, Vector::Z, g.coxa_length_m, robot.links.coxa_mass_kg),
-            (JointKind::Femur, out * g.coxa_length_m as f32, across, g.femur_length_m, robot.links.femur_mass_kg),
-            (JointKind::Tibia, out * g.femur_length_m as f32, across, g.tibia_length_m, robot.links.tibia_mass_kg),
+            (
+                JointKind::Coxa,
+                mount,
+                Vector::Z,
+                g.coxa_length_m,
+                robot.links.coxa_mass_kg,
+            ),
+            (
+                JointKind::Femur,
+                out * g.coxa_length_m as f32,
+                across,
+                g.femur_length_m,
+                robot.links.femur_mass_kg,
+            ),
+            (
+                JointKind::Tibia,
+                out * g.femur_length_m as f32,
+                across,
+                g.tibia_length_m,
+                robot.links.tibia_mass_kg,
+            ),
         ];
         let mut parent = body;
         let mut parent_pose = body_pose;
@@ -100,15 +123,20 @@ pub fn build(
                     )
                     .mass(0.8 * mass_kg as f32)
                 }
-                _ => ColliderBuilder::capsule_from_endpoints(Vector::ZERO, out * length, link_radius).mass(mass_kg as f32),
+                _ => {
+                    ColliderBuilder::capsule_from_endpoints(Vector::ZERO, out * length, link_radius)
+                        .mass(mass_kg as f32)
+                }
             };
-            shins.push(colliders.insert_with_parent(
-                shin.friction(ROBOT_FRICTION)
-                    .friction_combine_rule(CoefficientCombineRule::Min)
-                    .collision_groups(robot_groups()),
-                link,
-                bodies,
-            ));
+            shins.push(
+                colliders.insert_with_parent(
+                    shin.friction(ROBOT_FRICTION)
+                        .friction_combine_rule(CoefficientCombineRule::Min)
+                        .collision_groups(robot_groups()),
+                    link,
+                    bodies,
+                ),
+            );
             let [min, max] = geometry.limits_rad[joint as usize];
             let revolute = RevoluteJointBuilder::new(axis.normalize())
                 .local_anchor1(anchor)

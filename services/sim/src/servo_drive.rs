@@ -34,7 +34,12 @@ pub enum MotorSetting {
 /// The drive's motor law for the current goal and position.
 /// `present_rad` is the true joint angle; the servo's own controller sees it
 /// through its 1-unit encoder, so the dead band applies to the rounded error.
-pub fn motor_setting(params: &ServoParams, goal_units: u16, present_rad: f64, torque_enabled: bool) -> MotorSetting {
+pub fn motor_setting(
+    params: &ServoParams,
+    goal_units: u16,
+    present_rad: f64,
+    torque_enabled: bool,
+) -> MotorSetting {
     if !torque_enabled {
         return MotorSetting::Off;
     }
@@ -45,7 +50,8 @@ pub fn motor_setting(params: &ServoParams, goal_units: u16, present_rad: f64, to
     }
     let stiffness = params.stiffness_nm_per_rad();
     let max_torque = params.max_torque_nm();
-    let punch_torque = (params.stall_torque_nm * f64::from(params.punch_units) / 1023.0).min(max_torque);
+    let punch_torque =
+        (params.stall_torque_nm * f64::from(params.punch_units) / 1023.0).min(max_torque);
     let spring_torque = stiffness * error_units.abs() * ax12::RAD_PER_UNIT;
     if spring_torque < punch_torque {
         MotorSetting::Constant {
@@ -70,12 +76,19 @@ pub fn duty_torque_nm(setting: &MotorSetting, present_rad: f64) -> f64 {
             target_rad,
             stiffness_nm_per_rad,
             max_torque_nm,
-        } => (stiffness_nm_per_rad * (target_rad - present_rad)).clamp(-max_torque_nm, max_torque_nm),
+        } => {
+            (stiffness_nm_per_rad * (target_rad - present_rad)).clamp(-max_torque_nm, max_torque_nm)
+        }
     }
 }
 
 /// Output torque at the shaft: duty part minus back-EMF damping.
-pub fn output_torque_nm(params: &ServoParams, setting: &MotorSetting, present_rad: f64, velocity_rad_s: f64) -> f64 {
+pub fn output_torque_nm(
+    params: &ServoParams,
+    setting: &MotorSetting,
+    present_rad: f64,
+    velocity_rad_s: f64,
+) -> f64 {
     let damping = match setting {
         MotorSetting::Off => 0.0,
         _ => params.back_emf_damping_nm_s_per_rad(),
@@ -101,9 +114,18 @@ mod tests {
     fn dead_band_inside_the_margin() {
         // Goal 512; 1 unit off (0.00511 rad) is inside the default margin of 1.
         let one_unit = ax12::RAD_PER_UNIT;
-        assert_eq!(motor_setting(&params(), 512, one_unit, true), MotorSetting::Off);
-        assert_eq!(motor_setting(&params(), 512, -1.4 * one_unit, true), MotorSetting::Off);
-        assert_ne!(motor_setting(&params(), 512, 1.6 * one_unit, true), MotorSetting::Off);
+        assert_eq!(
+            motor_setting(&params(), 512, one_unit, true),
+            MotorSetting::Off
+        );
+        assert_eq!(
+            motor_setting(&params(), 512, -1.4 * one_unit, true),
+            MotorSetting::Off
+        );
+        assert_ne!(
+            motor_setting(&params(), 512, 1.6 * one_unit, true),
+            MotorSetting::Off
+        );
     }
 
     #[test]
@@ -122,7 +144,10 @@ mod tests {
         let present = 100.0 * ax12::RAD_PER_UNIT;
         let setting = motor_setting(&params(), 512, present, true);
         assert!((duty_torque_nm(&setting, present) + 1.5).abs() < 1e-9);
-        assert_eq!(present_load_raw(&params(), &setting, present), 1023 | ax12::LOAD_CW_BIT);
+        assert_eq!(
+            present_load_raw(&params(), &setting, present),
+            1023 | ax12::LOAD_CW_BIT
+        );
         let limited = ServoParams {
             torque_limit_units: 512,
             ..params()
@@ -141,7 +166,9 @@ mod tests {
         let present = -2.0 * ax12::RAD_PER_UNIT;
         let setting = motor_setting(&punchy, 512, present, true);
         match setting {
-            MotorSetting::Constant { torque_nm } => assert!((torque_nm - 1.5 * 96.0 / 1023.0).abs() < 1e-9),
+            MotorSetting::Constant { torque_nm } => {
+                assert!((torque_nm - 1.5 * 96.0 / 1023.0).abs() < 1e-9)
+            }
             other => panic!("expected punch, got {other:?}"),
         }
     }

@@ -44,7 +44,9 @@ pub fn run(world: &mut World, duration_s: f64) -> StandReport {
         let truth: TickTruth = world.step_tick();
         if k >= ticks - averaged {
             for (sum, f) in force_sum.iter_mut().zip(truth.foot_force_n) {
-                *sum += f64::from(f[0]).hypot(f64::from(f[1])).hypot(f64::from(f[2]));
+                *sum += f64::from(f[0])
+                    .hypot(f64::from(f[1]))
+                    .hypot(f64::from(f[2]));
             }
         }
     }
@@ -57,7 +59,9 @@ pub fn run(world: &mut World, duration_s: f64) -> StandReport {
             let present = ax12::rad_to_units(world.joint_angle_rad(femur));
             LegReport {
                 leg: leg.name(),
-                femur_error_units: f64::from(i32::from(world.goal_units(femur)) - i32::from(present)),
+                femur_error_units: f64::from(
+                    i32::from(world.goal_units(femur)) - i32::from(present),
+                ),
                 foot_force_n: force_sum[leg.index()] / averaged as f64,
             }
         })
@@ -70,15 +74,5 @@ pub fn run(world: &mut World, duration_s: f64) -> StandReport {
         steps_per_s: (world.physics_steps() - steps_before) as f64 / wall_s,
         realtime_factor: ticks as f64 * TICK_S / wall_s,
         legs,
-    }
-}
-
-/// Debug dump (temporary).
-pub fn dump(world: &mut World) {
-    let t = world.step_tick();
-    for leg in LegId::ALL {
-        let i = leg.index() * 3;
-        let e: Vec<f64> = (0..3).map(|j| f64::from(world.goal_units(i + j)) - ax12::rad_to_units_f64(world.joint_angle_rad(i + j))).collect();
-        eprintln!("{leg}: err {:?} torque {:?} force {:?}", e, &t.servo_torque_nm[i..i + 3], t.foot_force_n[leg.index()]);
     }
 }

@@ -33,7 +33,11 @@ pub fn build(scenario: &Scenario, colliders: &mut ColliderSet) -> Vec<ColliderHa
         let [roll, pitch, yaw] = b.rpy_deg.map(|d| (d as f32).to_radians());
         // R = Rz(yaw) Ry(pitch) Rx(roll): intrinsic Z-Y-X order.
         let rotation = Rotation::from_euler(glamx::EulerRot::ZYX, yaw, pitch, roll);
-        let center = Vector::new(b.center_m[0] as f32, b.center_m[1] as f32, b.center_m[2] as f32);
+        let center = Vector::new(
+            b.center_m[0] as f32,
+            b.center_m[1] as f32,
+            b.center_m[2] as f32,
+        );
         let half = b.size_m.map(|s| s as f32 / 2.0);
         let collider = ColliderBuilder::cuboid(half[0], half[1], half[2])
             .position(Pose::from_parts(center, rotation))
@@ -66,11 +70,15 @@ pub fn build(scenario: &Scenario, colliders: &mut ColliderSet) -> Vec<ColliderHa
                 triangles.push([id(ix, iy), id(ix + 1, iy + 1), id(ix, iy + 1)]);
             }
         }
-        let collider = ColliderBuilder::trimesh_with_flags(vertices, triangles, TriMeshFlags::FIX_INTERNAL_EDGES)
-            .expect("a validated height field makes a valid mesh")
-            .friction(spec.friction.map_or(base_friction, |f| f as f32))
-            .friction_combine_rule(CoefficientCombineRule::Min)
-            .collision_groups(terrain_groups());
+        let collider = ColliderBuilder::trimesh_with_flags(
+            vertices,
+            triangles,
+            TriMeshFlags::FIX_INTERNAL_EDGES,
+        )
+        .expect("a validated height field makes a valid mesh")
+        .friction(spec.friction.map_or(base_friction, |f| f as f32))
+        .friction_combine_rule(CoefficientCombineRule::Min)
+        .collision_groups(terrain_groups());
         handles.push(colliders.insert(collider));
     }
     handles
@@ -84,9 +92,12 @@ pub fn height_at(colliders: &ColliderSet, terrain: &[ColliderHandle], x: f32, y:
         .iter()
         .filter_map(|&h| {
             let c = &colliders[h];
-            c.shape().cast_ray(c.position(), &ray, 2.0 * RAY_START_Z_M, true)
+            c.shape()
+                .cast_ray(c.position(), &ray, 2.0 * RAY_START_Z_M, true)
         })
-        .fold(None, |best: Option<f32>, toi| Some(best.map_or(toi, |b| b.min(toi))))
+        .fold(None, |best: Option<f32>, toi| {
+            Some(best.map_or(toi, |b| b.min(toi)))
+        })
         .map_or(0.0, |toi| RAY_START_Z_M - toi)
 }
 
@@ -122,7 +133,10 @@ mod tests {
         // 0.01 / cos 20 + d tan 20 high.
         let top = |d: f32| 0.01 / 20f32.to_radians().cos() + d * 20f32.to_radians().tan();
         for d in [0.0f32, 0.1, 0.3] {
-            assert!((height_at(&c, &h, 2.0 + d, 0.1) - top(d)).abs() < 1e-4, "at {d}");
+            assert!(
+                (height_at(&c, &h, 2.0 + d, 0.1) - top(d)).abs() < 1e-4,
+                "at {d}"
+            );
         }
     }
 
@@ -143,7 +157,10 @@ mod tests {
                 // Nudge inside the patch so the rim vertices hit it too.
                 let (x, y) = (x.clamp(0.3001, 1.2999), y.clamp(-0.4999, 0.2999));
                 let got = height_at(&c, &h, x as f32, y as f32);
-                assert!((f64::from(got) - z).abs() < 2e-3, "vertex ({ix}, {iy}): {got} vs {z}");
+                assert!(
+                    (f64::from(got) - z).abs() < 2e-3,
+                    "vertex ({ix}, {iy}): {got} vs {z}"
+                );
             }
         }
     }

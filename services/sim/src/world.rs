@@ -75,7 +75,10 @@ impl World {
         physics.integration_parameters.num_solver_iterations = settings.solver_iterations;
         let terrain = terrain::build(scenario, &mut physics.colliders);
 
-        let stance: Vec<[f64; 3]> = LegId::ALL.iter().map(|&leg| robot.stance_angles(leg)).collect();
+        let stance: Vec<[f64; 3]> = LegId::ALL
+            .iter()
+            .map(|&leg| robot.stance_angles(leg))
+            .collect();
         let body_pose = place_on_terrain(robot, scenario, &physics.colliders, &terrain);
         let handles = robot_body::build(
             robot,
@@ -89,11 +92,18 @@ impl World {
             .rigid_body_link(handles.body)
             .expect("the body roots the multibody")
             .multibody;
-        let mb = physics.multibody_joints.get_multibody_mut(multibody).expect("multibody exists");
+        let mb = physics
+            .multibody_joints
+            .get_multibody_mut(multibody)
+            .expect("multibody exists");
         mb.set_self_contacts_enabled(false);
         let mut link_ids = [0usize; NUM_JOINTS];
         for (i, link) in handles.links.iter().enumerate() {
-            link_ids[i] = physics.multibody_joints.rigid_body_link(*link).expect("link in multibody").id;
+            link_ids[i] = physics
+                .multibody_joints
+                .rigid_body_link(*link)
+                .expect("link in multibody")
+                .id;
         }
 
         let mut goals_units = [ax12::CENTRE_UNITS; NUM_JOINTS];
@@ -181,7 +191,12 @@ impl World {
     /// True angle of a joint.
     pub fn joint_angle_rad(&self, joint: usize) -> f64 {
         let mb = self.multibody();
-        f64::from(mb.link(self.link_ids[joint]).expect("link").joint().coords()[3])
+        f64::from(
+            mb.link(self.link_ids[joint])
+                .expect("link")
+                .joint()
+                .coords()[3],
+        )
     }
 
     /// True angular velocity of a joint.
@@ -234,7 +249,12 @@ impl World {
         let pose = self.physics.bodies[self.handles.body].position();
         let t = pose.translation;
         let q = pose.rotation;
-        let quat = nalgebra::Quaternion::new(f64::from(q.w), f64::from(q.x), f64::from(q.y), f64::from(q.z));
+        let quat = nalgebra::Quaternion::new(
+            f64::from(q.w),
+            f64::from(q.x),
+            f64::from(q.y),
+            f64::from(q.z),
+        );
         (
             Vector3::new(f64::from(t.x), f64::from(t.y), f64::from(t.z)),
             UnitQuaternion::from_quaternion(quat),
@@ -255,7 +275,12 @@ impl World {
 
     /// Terrain height under a point.
     pub fn terrain_height_m(&self, x: f64, y: f64) -> f64 {
-        f64::from(terrain::height_at(&self.physics.colliders, &self.terrain, x as f32, y as f32))
+        f64::from(terrain::height_at(
+            &self.physics.colliders,
+            &self.terrain,
+            x as f32,
+            y as f32,
+        ))
     }
 
     /// Total mass of the simulated robot, as rapier sees it.
@@ -281,26 +306,35 @@ impl World {
             for (j, setting) in settings.iter().enumerate() {
                 let angle = self.joint_angle_rad(j);
                 let velocity = self.joint_velocity_rad_s(j);
-                torque_sum[j] += servo_drive::output_torque_nm(&self.robot.servo, setting, angle, velocity);
+                torque_sum[j] +=
+                    servo_drive::output_torque_nm(&self.robot.servo, setting, angle, velocity);
             }
-            for leg in 0..NUM_LEGS {
+            for (leg, sum) in force_sum.iter_mut().enumerate() {
                 let (impulse, touching) = self.contact_impulse(self.handles.feet[leg]);
-                for k in 0..3 {
-                    force_sum[leg][k] += impulse[k];
+                for (total, part) in sum.iter_mut().zip(impulse) {
+                    *total += part;
                 }
                 truth.foot_contact[leg] |= touching;
             }
             truth.body_contact |= self.contact_impulse(self.handles.body_collider).1;
-            truth.shin_contact |= self.handles.shins.iter().any(|&c| self.contact_impulse(c).1);
+            truth.shin_contact |= self
+                .handles
+                .shins
+                .iter()
+                .any(|&c| self.contact_impulse(c).1);
         }
         self.time_s += TICK_S;
         let tick_s = dt * n as f64;
-        for leg in 0..NUM_LEGS {
-            truth.foot_force_n[leg] = force_sum[leg].map(|f| (f / tick_s) as f32);
+        for (force, sum) in truth.foot_force_n.iter_mut().zip(force_sum) {
+            *force = sum.map(|f| (f / tick_s) as f32);
         }
         for j in 0..NUM_JOINTS {
             truth.servo_torque_nm[j] = (torque_sum[j] / n as f64) as f32;
-            truth.load_raw[j] = servo_drive::present_load_raw(&self.robot.servo, &settings[j], self.joint_angle_rad(j));
+            truth.load_raw[j] = servo_drive::present_load_raw(
+                &self.robot.servo,
+                &settings[j],
+                self.joint_angle_rad(j),
+            );
         }
         truth
     }
@@ -329,7 +363,13 @@ impl World {
                     stiffness_nm_per_rad,
                     max_torque_nm,
                 } => {
-                    data.set_motor(JointAxis::AngX, target_rad as f32, 0.0, stiffness_nm_per_rad as f32, 0.0);
+                    data.set_motor(
+                        JointAxis::AngX,
+                        target_rad as f32,
+                        0.0,
+                        stiffness_nm_per_rad as f32,
+                        0.0,
+                    );
                     data.set_motor_max_force(JointAxis::AngX, max_torque_nm as f32);
                 }
                 MotorSetting::Constant { torque_nm } => {
@@ -354,7 +394,11 @@ impl World {
             }
             touching = true;
             // The pair's impulse pushes collider2 away from collider1.
-            let sign = if pair.collider2 == collider { 1.0 } else { -1.0 };
+            let sign = if pair.collider2 == collider {
+                1.0
+            } else {
+                -1.0
+            };
             let total = pair.total_impulse();
             impulse[0] += sign * f64::from(total.x);
             impulse[1] += sign * f64::from(total.y);
@@ -367,12 +411,24 @@ impl World {
 /// Body pose for the default stance over the terrain at the scenario's
 /// start: the body parallel to the least-squares plane through the terrain
 /// under the six feet (the paper's levelling), the lowest foot just above it.
-fn place_on_terrain(robot: &RobotModel, scenario: &Scenario, colliders: &ColliderSet, terrain: &[ColliderHandle]) -> Pose {
+fn place_on_terrain(
+    robot: &RobotModel,
+    scenario: &Scenario,
+    colliders: &ColliderSet,
+    terrain: &[ColliderHandle],
+) -> Pose {
     let start = &scenario.start;
     let heading = Rotation3::from_axis_angle(&Vector3::z_axis(), start.yaw_deg.to_radians());
     let centre = Vector3::new(start.x_m, start.y_m, 0.0);
-    let feet: Vec<Vector3<f64>> = LegId::ALL.iter().map(|&leg| robot.stance_foot(leg)).collect();
-    let ground = |p: &Vector3<f64>| f64::from(terrain::height_at(colliders, terrain, p.x as f32, p.y as f32));
+    let feet: Vec<Vector3<f64>> = LegId::ALL
+        .iter()
+        .map(|&leg| robot.stance_foot(leg))
+        .collect();
+    let ground = |p: &Vector3<f64>| {
+        f64::from(terrain::height_at(
+            colliders, terrain, p.x as f32, p.y as f32,
+        ))
+    };
     let mut rotation: Matrix3<f64> = *heading.matrix();
     // Two passes: the footprint moves a little once the body is tilted.
     for _ in 0..2 {
@@ -385,7 +441,11 @@ fn place_on_terrain(robot: &RobotModel, scenario: &Scenario, colliders: &Collide
                 Vector3::new(local.x, local.y, ground(&world))
             })
             .collect();
-        let plane = Plane::fit(&samples).unwrap_or(Plane { a: 0.0, b: 0.0, c: 0.0 });
+        let plane = Plane::fit(&samples).unwrap_or(Plane {
+            a: 0.0,
+            b: 0.0,
+            c: 0.0,
+        });
         rotation = heading.matrix() * plane.rotation();
     }
     let lift = feet
@@ -398,7 +458,10 @@ fn place_on_terrain(robot: &RobotModel, scenario: &Scenario, colliders: &Collide
     let position = centre + Vector3::new(0.0, 0.0, lift + DROP_GAP_M);
     let q = UnitQuaternion::from_matrix(&rotation);
     let rot = Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32);
-    Pose::from_parts(Vector::new(position.x as f32, position.y as f32, position.z as f32), rot)
+    Pose::from_parts(
+        Vector::new(position.x as f32, position.y as f32, position.z as f32),
+        rot,
+    )
 }
 
 #[cfg(test)]
@@ -414,24 +477,33 @@ mod tests {
         // Where rapier puts each foot link must be where our FK says.
         let robot = RobotModel::default();
         let mut world = World::new(&robot, &flat(), PhysicsSettings::default());
-        let angles: [f64; NUM_JOINTS] = std::array::from_fn(|j| [0.3, -0.4, 1.2][j % 3] * if j < 9 { 1.0 } else { -0.5 });
+        let angles: [f64; NUM_JOINTS] =
+            std::array::from_fn(|j| [0.3, -0.4, 1.2][j % 3] * if j < 9 { 1.0 } else { -0.5 });
         world.set_joint_angles(&angles);
         let (p, q) = world.body_pose();
         for leg in LegId::ALL {
             let i = leg.index() * 3;
-            let foot_body = robot.leg_geometry(leg).forward(&[angles[i], angles[i + 1], angles[i + 2]]);
+            let foot_body =
+                robot
+                    .leg_geometry(leg)
+                    .forward(&[angles[i], angles[i + 1], angles[i + 2]]);
             let tibia_link = world.physics.bodies[world.handles.links[i + 2]].position();
             let out = robot.leg_geometry(leg).outward(angles[i]);
             // The tibia link's frame origin is the tibia joint; the foot is
             // along the tibia; compare the joint positions instead.
-            let points = robot.leg_geometry(leg).points(&[angles[i], angles[i + 1], angles[i + 2]]);
+            let points = robot
+                .leg_geometry(leg)
+                .points(&[angles[i], angles[i + 1], angles[i + 2]]);
             let expect = p + q * points.tibia_joint;
             let got = Vector3::new(
                 f64::from(tibia_link.translation.x),
                 f64::from(tibia_link.translation.y),
                 f64::from(tibia_link.translation.z),
             );
-            assert!((got - expect).norm() < 1e-5, "{leg}: {got} vs {expect} (foot {foot_body}, out {out})");
+            assert!(
+                (got - expect).norm() < 1e-5,
+                "{leg}: {got} vs {expect} (foot {foot_body}, out {out})"
+            );
             for j in 0..3 {
                 assert!((world.joint_angle_rad(i + j) - angles[i + j]).abs() < 1e-6);
             }
@@ -443,7 +515,10 @@ mod tests {
         let robot = RobotModel::default();
         let world = World::new(&robot, &flat(), PhysicsSettings::default());
         let (p, q) = world.body_pose();
-        assert!((p.z - (robot.stance.body_height_m + DROP_GAP_M)).abs() < 1e-5, "{p}");
+        assert!(
+            (p.z - (robot.stance.body_height_m + DROP_GAP_M)).abs() < 1e-5,
+            "{p}"
+        );
         assert!(q.angle() < 1e-6);
         assert!((world.robot_mass_kg() - robot.total_mass_kg()).abs() < 1e-3);
     }

@@ -19,19 +19,42 @@ fn femur_error_units(world: &World, leg: LegId) -> i32 {
 #[test]
 fn standing_on_flat_ground_carries_the_weight_on_the_feet() {
     let robot = RobotModel::default();
-    let mut world = World::new(&robot, &Scenario::resolve("flat").unwrap(), PhysicsSettings::default());
+    let mut world = World::new(
+        &robot,
+        &Scenario::resolve("flat").unwrap(),
+        PhysicsSettings::default(),
+    );
     let report = stand::run(&mut world, 3.0);
     let ratio = report.total_foot_force_n / report.weight_n;
-    assert!((ratio - 1.0).abs() < 0.05, "foot forces {} N vs weight {} N", report.total_foot_force_n, report.weight_n);
+    assert!(
+        (ratio - 1.0).abs() < 0.05,
+        "foot forces {} N vs weight {} N",
+        report.total_foot_force_n,
+        report.weight_n
+    );
     assert!((report.weight_n - robot.total_mass_kg() * 9.81).abs() < 0.01);
     // The servos are springs: the body sags a little below the stance height.
     let sag = robot.stance.body_height_m - report.body_height_m;
-    assert!((0.0..0.005).contains(&sag), "body at {} m", report.body_height_m);
+    assert!(
+        (0.0..0.005).contains(&sag),
+        "body at {} m",
+        report.body_height_m
+    );
     assert!(report.tilt_deg < 0.5, "tilt {}", report.tilt_deg);
     for leg in &report.legs {
-        assert!((2.0..=9.0).contains(&leg.femur_error_units), "{}: femur error {}", leg.leg, leg.femur_error_units);
+        assert!(
+            (2.0..=9.0).contains(&leg.femur_error_units),
+            "{}: femur error {}",
+            leg.leg,
+            leg.femur_error_units
+        );
         // Each foot carries about a sixth of the weight.
-        assert!((leg.foot_force_n / report.weight_n - 1.0 / 6.0).abs() < 0.05, "{}: {} N", leg.leg, leg.foot_force_n);
+        assert!(
+            (leg.foot_force_n / report.weight_n - 1.0 / 6.0).abs() < 0.05,
+            "{}: {} N",
+            leg.leg,
+            leg.foot_force_n
+        );
     }
 }
 
@@ -46,13 +69,20 @@ fn a_heavier_robot_shows_a_larger_femur_error() {
         report.legs.iter().map(|l| l.femur_error_units).sum::<f64>() / 6.0
     };
     let (e_light, e_heavy) = (mean_error(&light), mean_error(&heavy));
-    assert!(e_heavy >= e_light + 1.0, "2 kg robot: {e_light} units, 3 kg robot: {e_heavy} units");
+    assert!(
+        e_heavy >= e_light + 1.0,
+        "2 kg robot: {e_light} units, 3 kg robot: {e_heavy} units"
+    );
 }
 
 #[test]
 fn a_lifted_leg_shows_almost_no_femur_error() {
     let robot = RobotModel::default();
-    let mut world = World::new(&robot, &Scenario::resolve("flat").unwrap(), PhysicsSettings::default());
+    let mut world = World::new(
+        &robot,
+        &Scenario::resolve("flat").unwrap(),
+        PhysicsSettings::default(),
+    );
     stand::run(&mut world, 1.0);
     // Raise the left-front foot 3 cm off the ground.
     let leg = LegId::LF;
@@ -63,12 +93,23 @@ fn a_lifted_leg_shows_almost_no_femur_error() {
     }
     let report = stand::run(&mut world, 2.0);
     let lifted_report = &report.legs[leg.index()];
-    assert!(lifted_report.foot_force_n < 0.01, "lifted foot still pushes {} N", lifted_report.foot_force_n);
+    assert!(
+        lifted_report.foot_force_n < 0.01,
+        "lifted foot still pushes {} N",
+        lifted_report.foot_force_n
+    );
     let lifted_error = femur_error_units(&world, leg);
     assert!(lifted_error.abs() <= 1, "lifted femur error {lifted_error}");
     // The five others now carry the robot and show it.
-    let loaded: Vec<i32> = LegId::ALL.iter().filter(|&&l| l != leg).map(|&l| femur_error_units(&world, l)).collect();
-    assert!(loaded.iter().all(|&e| e >= 2), "loaded femur errors {loaded:?}");
+    let loaded: Vec<i32> = LegId::ALL
+        .iter()
+        .filter(|&&l| l != leg)
+        .map(|&l| femur_error_units(&world, l))
+        .collect();
+    assert!(
+        loaded.iter().all(|&e| e >= 2),
+        "loaded femur errors {loaded:?}"
+    );
 }
 
 #[test]
@@ -87,6 +128,10 @@ fn standing_on_a_20_degree_incline_does_not_slide() {
     let (after, _) = world.body_pose();
     let moved = (after - before).norm();
     assert!(moved < 0.002, "body moved {moved} m in 5 s");
-    assert!((report.tilt_deg - 20.0).abs() < 2.0, "tilt {} deg", report.tilt_deg);
+    assert!(
+        (report.tilt_deg - 20.0).abs() < 2.0,
+        "tilt {} deg",
+        report.tilt_deg
+    );
     assert!((report.total_foot_force_n / report.weight_n - 20f64.to_radians().cos()).abs() < 0.05);
 }

@@ -1,0 +1,191 @@
+//! The simulator as a separate process, driven through iceoryx2 only: tick
+//! numbering in lockstep, the bus read limit, standing still without
+//! commands, late joiners, refused NaN goals and a clean shutdown.
+
+mod common;
+
+use common::{ChildGuard, unique_namespace};
+use hexapod_shared::ax12;
+use hexapod_shared::ipc::{self, Ipc};
+use hexapod_shared::legs::NUM_JOINTS;
+use hexapod_shared::messages::{JointCommand, ServoState, SimTruth};
+use hexapod_shared::services::ServiceNames;
+use std::time::{Duration, Instant};
+
+/// Waits for a state with this tick; panics after `timeout`.
+fn wait_state(
+    subscriber: &iceoryx2::port::subscriber::Subscriber<ipc::IpcService, ServoState, ()>,
+    tick: u64,
+    timeout: Duration,
+) -> ServoState {
+    let deadline = Instant::now() + timeout;
+    loop {
+        while let Some(sample) = subscriber.receive().expect("receive") {
+            assert!(
+                sample.tick <= tick,
+                "state of tick {} arrived while waiting for {tick}",
+                sample.tick
+            );
+            if sample.tick == tick {
+                return *sample;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no state of tick {tick} within {timeout:?}"
+        );
+        std::thread::sleep(Duration::from_micros(200));
+    }
+}
+
+fn goals_of(state: &ServoState) -> [f32; NUM_JOINTS] {
+    std::array::from_fn(|j| ax12::units_to_rad(state.servos[j].goal_units) as f32)
+}
+
+#[test]
+fn lockstep_ticks_reads_and_shutdown() {
+    let ns = unique_namespace("lockstep");
+    let mut sim = ChildGuard::spawn(
+        "hexapod-sim",
+        &["--scenario", "flat", "--clock", "lockstep"],
+        &ns,
+    );
+    let ipc = Ipc::open("test-driver", ServiceNames::new(&ns).unwrap()).unwrap();
+    let states = ipc
+        .subscriber::<ServoState>(&ipc.names.servo_state())
+        .unwrap();
+    let truths = ipc.subscriber::<SimTruth>(&ipc.names.sim_truth()).unwrap();
+    let commands = ipc
+        .publisher::<JointCommand>(&ipc.names.joint_command())
+        .unwrap();
+    let command_event = ipc.notifier(&ipc.names.joint_command_event()).unwrap();
+    let send = |command: JointCommand| {
+        ipc::publish(&commands, command).unwrap();
+        command_event.notify().unwrap();
+    };
+
+    // Tick 0: published at start-up, every servo read once.
+    let state = wait_state(&states, 0, Duration::from_secs(20));
+    assert!(
+        state
+            .servos
+            .iter()
+            .all(|s| s.fresh && s.last_read_tick == 0)
+    );
+    let goals = goals_of(&state);
+
+    for k in 0..30u64 {
+        // Three requested, the budget is two: the first two listed are read.
+        let list = [(k % 18) as u8, ((k + 7) % 18) as u8, ((k + 11) % 18) as u8];
+        send(JointCommand::new(k, goals, &list));
+        let state = wait_state(&states, k + 1, Duration::from_secs(5));
+        assert_eq!(state.command_tick, k);
+        assert_eq!(state.reads_this_tick, 2);
+        for (j, servo) in state.servos.iter().enumerate() {
+            let requested = j == usize::from(list[0]) || j == usize::from(list[1]);
+            assert_eq!(servo.fresh, requested, "tick {}: servo {j}", k + 1);
+            if requested {
+                assert_eq!(servo.last_read_tick, k + 1);
+            } else {
+                assert!(servo.last_read_tick <= k, "servo {j} was refreshed unasked");
+            }
+        }
+    }
+
+    // No command: simulated time stands still.
+    let truth_before = ipc::latest(&truths).unwrap().expect("truth published");
+    assert_eq!(truth_before.tick, 30);
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        ipc::latest(&states).unwrap().is_none(),
+        "the sim advanced without a command"
+    );
+    // A stale command (an older tick) does not advance it either.
+    send(JointCommand::new(12, goals, &[0, 1]));
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(
+        ipc::latest(&states).unwrap().is_none(),
+        "a stale command advanced the sim"
+    );
+
+    // A late joiner gets the latest state at once.
+    let late = ipc
+        .subscriber::<ServoState>(&ipc.names.servo_state())
+        .unwrap();
+    let state = wait_state(&late, 30, Duration::from_secs(2));
+    assert_eq!(state.tick, 30);
+
+    // NaN goals are refused per servo: the previous goal is kept.
+    let mut bad = goals;
+    bad[4] = f32::NAN;
+    bad[5] = goals[5] + 0.1;
+    send(JointCommand::new(30, bad, &[4, 5]));
+    let after = wait_state(&states, 31, Duration::from_secs(5));
+    assert_eq!(after.servos[4].goal_units, state.servos[4].goal_units);
+    assert_eq!(
+        after.servos[5].goal_units,
+        ax12::rad_to_units(f64::from(bad[5]))
+    );
+
+    sim.signal("INT");
+    assert_eq!(
+        sim.wait_exit(Duration::from_secs(10)),
+        Some(0),
+        "sim did not exit cleanly on SIGINT"
+    );
+}
+
+#[test]
+fn stand_check_prints_one_json_line_last() {
+    let ns = unique_namespace("stand");
+    let mut sim = ChildGuard::spawn(
+        "hexapod-sim",
+        &["--scenario", "flat", "--stand", "1.5"],
+        &ns,
+    );
+    assert_eq!(sim.wait_exit(Duration::from_secs(60)), Some(0));
+    let mut out = String::new();
+    std::io::Read::read_to_string(sim.child.stdout.as_mut().unwrap(), &mut out).unwrap();
+    let last = out.lines().last().expect("some output");
+    let report: serde_json::Value = serde_json::from_str(last).expect("last line is JSON");
+    for key in [
+        "body_height_m",
+        "tilt_deg",
+        "weight_n",
+        "total_foot_force_n",
+        "steps_per_s",
+        "realtime_factor",
+    ] {
+        assert!(report[key].is_number(), "{key} missing in {last}");
+    }
+    let legs: Vec<&str> = report["legs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l["leg"].as_str().unwrap())
+        .collect();
+    assert_eq!(legs, ["LF", "LM", "LR", "RF", "RM", "RR"]);
+    assert!(
+        report["legs"][0]["femur_error_units"].is_number()
+            && report["legs"][0]["foot_force_n"].is_number()
+    );
+}
+
+#[test]
+fn a_malformed_scenario_is_refused_with_its_key() {
+    let dir = std::env::temp_dir().join(unique_namespace("bad"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("bad.toml");
+    std::fs::write(&file, "name = \"x\"\ngoal_x_m = 1\ntime_limit_s = 5\nfriction = 0.8\n[[box]]\ncenter_m = [0, 0, 0]\nsize_m = [1, -2, 1]\n").unwrap();
+    let out = std::process::Command::new(common::binary("hexapod-sim"))
+        .args(["--scenario", file.to_str().unwrap(), "--stand", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("bad.toml") && err.contains("box[0].size_m[1]") && err.contains("-2"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
