@@ -49,8 +49,12 @@ fn lockstep_factor(ticks: u64) -> (f64, f64) {
     let commands = ipc
         .publisher::<JointCommand>(&ipc.names.joint_command())
         .unwrap();
-    let event = ipc.notifier(&ipc.names.joint_command_event()).unwrap();
-    let state_event = ipc.listener(&ipc.names.servo_state_event()).unwrap();
+    let event = ipc
+        .notifier(&ServiceNames::event_of(&ipc.names.joint_command()))
+        .unwrap();
+    let state_event = ipc
+        .listener(&ServiceNames::event_of(&ipc.names.servo_state()))
+        .unwrap();
     let mut started = None;
     let mut expected = 0u64;
     let deadline = Instant::now() + Duration::from_secs(120);

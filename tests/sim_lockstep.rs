@@ -58,7 +58,9 @@ fn lockstep_ticks_reads_and_shutdown() {
     let commands = ipc
         .publisher::<JointCommand>(&ipc.names.joint_command())
         .unwrap();
-    let command_event = ipc.notifier(&ipc.names.joint_command_event()).unwrap();
+    let command_event = ipc
+        .notifier(&ServiceNames::event_of(&ipc.names.joint_command()))
+        .unwrap();
     let send = |command: JointCommand| {
         ipc::publish(&commands, command).unwrap();
         command_event.notify().unwrap();

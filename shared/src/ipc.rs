@@ -152,6 +152,38 @@ impl Ipc {
     }
 }
 
+/// What a wait for an event ended with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Woken {
+    /// An event came, or the timeout passed: look at the subscribers.
+    Ready,
+    /// SIGINT or SIGTERM arrived: stop. (The ctrlc flag may not be set yet
+    /// when the wait returns, so the interrupt itself is the stop signal.)
+    Interrupted,
+}
+
+/// Waits for an event on `listener`, at most `timeout`.
+pub fn wait_event(
+    listener: &Listener<IpcService>,
+    timeout: std::time::Duration,
+) -> Result<Woken, IpcError> {
+    use iceoryx2::port::listener::ListenerWaitError;
+    match listener.timed_wait(|_| {}, timeout) {
+        Ok(_) => Ok(Woken::Ready),
+        Err(ListenerWaitError::InterruptSignal) => Ok(Woken::Interrupted),
+        Err(e) => Err(err("waiting for an event", e)),
+    }
+}
+
+/// Sets the returned flag on SIGINT or SIGTERM.
+pub fn shutdown_flag() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, IpcError> {
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let setter = flag.clone();
+    ctrlc::set_handler(move || setter.store(true, std::sync::atomic::Ordering::Relaxed))
+        .map_err(|e| err("installing the SIGINT/SIGTERM handler", e))?;
+    Ok(flag)
+}
+
 /// Publishes one sample by copy (our messages are a few hundred bytes).
 pub fn publish<T: Debug + ZeroCopySend + Copy + 'static>(
     publisher: &Publisher<IpcService, T, ()>,

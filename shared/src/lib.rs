@@ -7,6 +7,7 @@ pub mod config;
 pub mod ipc;
 pub mod kinematics;
 pub mod legs;
+pub mod levelling;
 pub mod messages;
 pub mod plane;
 pub mod rng;

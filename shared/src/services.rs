@@ -52,19 +52,9 @@ impl ServiceNames {
         self.name("servo/state")
     }
 
-    /// Event raised after each `ServiceState`.
-    pub fn servo_state_event(&self) -> String {
-        self.name("servo/state/event")
-    }
-
     /// `JointCommand`, from the gait planner.
     pub fn joint_command(&self) -> String {
         self.name("servo/command")
-    }
-
-    /// Event raised after each `JointCommand`.
-    pub fn joint_command_event(&self) -> String {
-        self.name("servo/command/event")
     }
 
     /// `ContactState`, from the contact detector.
@@ -97,6 +87,12 @@ impl ServiceNames {
         self.name("sim/truth")
     }
 
+    /// The event service raised after each sample on `service`, for those
+    /// who wait for it rather than poll.
+    pub fn event_of(service: &str) -> String {
+        format!("{service}/event")
+    }
+
     /// `ServiceStats` of one process (`sim`, `bus`, `contact`, `gait`, `leveller`).
     pub fn stats(&self, process: &str) -> String {
         self.name(&format!("stats/{process}"))
@@ -112,6 +108,10 @@ mod tests {
         let names = ServiceNames::new("test-7").unwrap();
         assert_eq!(names.servo_state(), "test-7/servo/state");
         assert_eq!(names.stats("gait"), "test-7/stats/gait");
+        assert_eq!(
+            ServiceNames::event_of(&names.joint_command()),
+            "test-7/servo/command/event"
+        );
     }
 
     #[test]

@@ -11,8 +11,6 @@ use hexapod_sim::stand;
 use hexapod_sim::world::{PhysicsSettings, World};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum ClockArg {
@@ -100,10 +98,7 @@ fn run(args: &Args) -> Result<(), String> {
         return Ok(());
     }
 
-    let shutdown = Arc::new(AtomicBool::new(false));
-    let flag = shutdown.clone();
-    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-        .map_err(|e| format!("installing the signal handler: {e}"))?;
+    let shutdown = hexapod_shared::ipc::shutdown_flag().map_err(|e| e.to_string())?;
     let names = ServiceNames::from_env()?;
     let ipc = Ipc::open("sim", names).map_err(|e| e.to_string())?;
     let options = ServerOptions {

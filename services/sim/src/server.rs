@@ -15,7 +15,7 @@ use hexapod_shared::ax12;
 use hexapod_shared::ipc::{self, Ipc, IpcError, IpcService};
 use hexapod_shared::legs::NUM_JOINTS;
 use hexapod_shared::messages::{JointCommand, NEVER, ServiceStats, ServoState, SimTruth};
-use iceoryx2::port::listener::ListenerWaitError;
+use hexapod_shared::services::ServiceNames;
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -64,9 +64,9 @@ pub fn serve(
     let state_pub = ipc.publisher::<ServoState>(&names.servo_state())?;
     let truth_pub = ipc.publisher::<SimTruth>(&names.sim_truth())?;
     let stats_pub = ipc.publisher::<ServiceStats>(&names.stats("sim"))?;
-    let state_event = ipc.notifier(&names.servo_state_event())?;
+    let state_event = ipc.notifier(&ServiceNames::event_of(&names.servo_state()))?;
     let commands = ipc.subscriber::<JointCommand>(&names.joint_command())?;
-    let command_event = ipc.listener(&names.joint_command_event())?;
+    let command_event = ipc.listener(&ServiceNames::event_of(&names.joint_command()))?;
 
     let mut readout = Readout::new(options.reads_per_tick);
     let mut summary = ServeSummary::default();
@@ -218,12 +218,8 @@ fn wait_for_command(
         // A subscriber that joined while we wait gets the latest state now.
         let _ = state_pub.update_connections();
         let _ = truth_pub.update_connections();
-        match command_event.timed_wait(|_| {}, WAIT_SLICE) {
-            Ok(_) => {}
-            // SIGINT/SIGTERM interrupts the wait; the ctrlc flag may not be
-            // set yet, so the interrupt itself means stop.
-            Err(ListenerWaitError::InterruptSignal) => return Ok(None),
-            Err(e) => return Err(IpcError(format!("waiting for a command: {e:?}"))),
+        if ipc::wait_event(command_event, WAIT_SLICE)? == ipc::Woken::Interrupted {
+            return Ok(None);
         }
     }
 }
