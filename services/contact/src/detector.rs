@@ -1,0 +1,382 @@
+//! The tactile sensor emulated from servo feedback (paper section IV-A).
+//!
+//! Calibration (eq. 1): while the gait holds the default stance and says it
+//! is calibrating, every fresh femur reading adds to its leg's mean error;
+//! e_thr is the mean of the six. Detection: while a leg is in its down phase,
+//! contact is declared when its femur error exceeds `factor * e_thr`.
+//!
+//! The paper's Fig. 5 effect: the error also moves while the leg is lowered
+//! in free air. Changing from the forward swing to lowering jerks it (7 units
+//! at the first reading in our simulator, more than e_thr), and a leg moving
+//! down lags its goal by a steady amount that depends on the speed, the leg's
+//! inertia and gravity (a spring-damper model predicts b/k of the goal's
+//! speed; the simulated leg lags less, gravity helping it down). So the
+//! detector ignores the first readings of each down phase and then measures
+//! the free-air error itself: contact is declared when the error exceeds the
+//! lowest error seen so far in this down phase (never less than 0) by more
+//! than the threshold. Whatever the lag is, it is in that baseline. A hard
+//! ceiling (`max_error_factor` times the threshold, from the raw error)
+//! stops a leg that met the ground while the baseline was being measured.
+
+use hexapod_shared::ax12;
+use hexapod_shared::kinematics::JointKind;
+use hexapod_shared::legs::{LegId, NUM_LEGS, joint_index};
+use hexapod_shared::messages::{
+    ContactCalibration, ContactState, GaitState, LegContact, LegPhase, NEVER, ServoState,
+};
+use hexapod_shared::robot::RobotModel;
+
+/// Gait mode numbers of `GaitState::mode`.
+pub const MODE_CALIBRATING: u8 = 1;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectorConfig {
+    /// Contact when the error exceeds this times e_thr.
+    pub threshold_factor: f64,
+    /// Fresh femur readings per leg that make a calibration.
+    pub calibration_samples: u32,
+    /// Readings of a down phase ignored before detection starts.
+    pub ignored_readings: u32,
+    /// Contact whatever the baseline once the raw error passes this many
+    /// thresholds (servo safety).
+    pub max_error_factor: f64,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            threshold_factor: 1.0,
+            calibration_samples: 4,
+            ignored_readings: 2,
+            max_error_factor: 3.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct LegTrack {
+    watching: bool,
+    in_contact: bool,
+    contact_tick: u64,
+    readings: u32,
+    error_units: f32,
+    error_fresh: bool,
+    foot_body_m: [f32; 3],
+    /// Lowest error of this down phase after the ignored readings.
+    baseline_units: Option<f64>,
+}
+
+pub struct Detector {
+    robot: RobotModel,
+    config: DetectorConfig,
+    calibration: Option<ContactCalibration>,
+    calibration_sums: [f64; NUM_LEGS],
+    calibration_counts: [u32; NUM_LEGS],
+    legs: [LegTrack; NUM_LEGS],
+}
+
+impl Detector {
+    pub fn new(
+        robot: RobotModel,
+        config: DetectorConfig,
+        calibration: Option<ContactCalibration>,
+    ) -> Self {
+        Self {
+            robot,
+            config,
+            calibration,
+            calibration_sums: [0.0; NUM_LEGS],
+            calibration_counts: [0; NUM_LEGS],
+            legs: [LegTrack::default(); NUM_LEGS],
+        }
+    }
+
+    /// Threshold in use, if calibrated.
+    pub fn threshold_units(&self) -> Option<f64> {
+        self.calibration
+            .map(|c| f64::from(c.mean_error_units) * self.config.threshold_factor)
+    }
+
+    /// Processes one servo state with the gait's latest state. Returns the
+    /// contact state of this tick and, when calibration completes in this
+    /// tick, the new calibration.
+    pub fn update(
+        &mut self,
+        state: &ServoState,
+        gait: Option<&GaitState>,
+    ) -> (ContactState, Option<ContactCalibration>) {
+        let calibrating = gait.is_some_and(|g| g.mode == MODE_CALIBRATING);
+        let new_calibration = if calibrating {
+            self.calibrate(state)
+        } else {
+            None
+        };
+        if !calibrating {
+            self.calibration_counts = [0; NUM_LEGS];
+            self.calibration_sums = [0.0; NUM_LEGS];
+        }
+        for leg in LegId::ALL {
+            let down = gait.is_some_and(|g| g.phases[leg.index()] == LegPhase::Down);
+            self.track(leg, state, down);
+        }
+        let contact = ContactState {
+            tick: state.tick,
+            calibrated: self.calibration.is_some(),
+            threshold_units: self.threshold_units().unwrap_or(f64::NAN) as f32,
+            legs: std::array::from_fn(|i| {
+                let t = &self.legs[i];
+                LegContact {
+                    contact_tick: t.contact_tick,
+                    femur_error_units: t.error_units,
+                    foot_body_m: t.foot_body_m,
+                    watching: t.watching,
+                    in_contact: t.in_contact,
+                    error_fresh: t.error_fresh,
+                }
+            }),
+        };
+        (contact, new_calibration)
+    }
+
+    fn calibrate(&mut self, state: &ServoState) -> Option<ContactCalibration> {
+        for leg in LegId::ALL {
+            let femur = &state.servos[joint_index(leg, JointKind::Femur)];
+            if femur.fresh {
+                self.calibration_sums[leg.index()] += f64::from(femur.error_units());
+                self.calibration_counts[leg.index()] += 1;
+            }
+        }
+        let enough = self
+            .calibration_counts
+            .iter()
+            .all(|&n| n >= self.config.calibration_samples);
+        if !enough {
+            return None;
+        }
+        let defaults: [f32; NUM_LEGS] = std::array::from_fn(|i| {
+            (self.calibration_sums[i] / f64::from(self.calibration_counts[i])) as f32
+        });
+        let mean = defaults.iter().map(|&e| f64::from(e)).sum::<f64>() / NUM_LEGS as f64;
+        let calibration = ContactCalibration {
+            tick: state.tick,
+            default_error_units: defaults,
+            mean_error_units: mean as f32,
+            threshold_factor: self.config.threshold_factor as f32,
+        };
+        self.calibration = Some(calibration);
+        self.calibration_counts = [0; NUM_LEGS];
+        self.calibration_sums = [0.0; NUM_LEGS];
+        Some(calibration)
+    }
+
+    fn track(&mut self, leg: LegId, state: &ServoState, down: bool) {
+        let threshold = self.threshold_units();
+        let config = self.config;
+        let femur = state.servos[joint_index(leg, JointKind::Femur)];
+        let foot = self.foot_from_present(leg, state);
+        let t = &mut self.legs[leg.index()];
+        if down && !t.watching {
+            // A new down phase.
+            *t = LegTrack {
+                watching: true,
+                contact_tick: NEVER,
+                ..LegTrack::default()
+            };
+        } else if !down {
+            t.watching = false;
+        }
+        t.error_fresh = femur.fresh;
+        if !femur.fresh {
+            return;
+        }
+        let error = f64::from(femur.error_units());
+        t.error_units = error as f32;
+        if !t.watching || t.in_contact {
+            return;
+        }
+        t.readings += 1;
+        if t.readings <= config.ignored_readings {
+            return;
+        }
+        let Some(threshold) = threshold else {
+            return;
+        };
+        let baseline = t.baseline_units.unwrap_or(error).max(0.0);
+        if error - baseline > threshold || error > config.max_error_factor * threshold {
+            t.in_contact = true;
+            t.contact_tick = state.tick;
+            t.foot_body_m = foot;
+        } else {
+            t.baseline_units = Some(t.baseline_units.map_or(error, |b| b.min(error)));
+        }
+    }
+
+    /// Foot position by forward kinematics from the last present angles.
+    fn foot_from_present(&self, leg: LegId, state: &ServoState) -> [f32; 3] {
+        let angles: [f64; 3] = std::array::from_fn(|j| {
+            ax12::units_to_rad(state.servos[leg.index() * 3 + j].present_units)
+        });
+        let p = self.robot.leg_geometry(leg).forward(&angles);
+        [p.x as f32, p.y as f32, p.z as f32]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hexapod_shared::legs::NUM_JOINTS;
+    use hexapod_shared::messages::{ServoReading, ServoSource};
+
+    fn state(tick: u64, femur: [(u16, u16, bool); NUM_LEGS]) -> ServoState {
+        let reading = ServoReading {
+            last_read_tick: 0,
+            goal_units: 512,
+            present_units: 512,
+            load_raw: 0,
+            status_error_bits: 0,
+            fresh: false,
+            torque_enabled: true,
+            unresponsive: false,
+        };
+        let mut servos = [reading; NUM_JOINTS];
+        for (leg, (goal, present, fresh)) in femur.iter().enumerate() {
+            let s = &mut servos[leg * 3 + 1];
+            s.goal_units = *goal;
+            s.present_units = *present;
+            s.fresh = *fresh;
+        }
+        ServoState {
+            tick,
+            time_s: tick as f64 * hexapod_shared::TICK_S,
+            command_tick: tick.saturating_sub(1),
+            source: ServoSource::Simulator,
+            reads_this_tick: 2,
+            servos,
+        }
+    }
+
+    fn gait(mode: u8, down: Option<LegId>) -> GaitState {
+        let mut phases = [LegPhase::Stance; NUM_LEGS];
+        if let Some(leg) = down {
+            phases[leg.index()] = LegPhase::Down;
+        }
+        GaitState {
+            tick: 0,
+            steps: 0,
+            leg_elevation_m: [0.0; NUM_LEGS],
+            phases,
+            active_leg: down.map_or(255, |l| l as u8),
+            mode,
+            gait: 0,
+        }
+    }
+
+    #[test]
+    fn calibration_is_the_mean_default_femur_error() {
+        let mut d = Detector::new(RobotModel::default(), DetectorConfig::default(), None);
+        let g = gait(MODE_CALIBRATING, None);
+        let errors = [2u16, 3, 2, 3, 2, 3];
+        let mut calibration = None;
+        for tick in 0..12 {
+            // Two femurs a tick, like the bus.
+            let femurs: [(u16, u16, bool); NUM_LEGS] =
+                std::array::from_fn(|leg| (600, 600 - errors[leg], leg / 2 == (tick as usize) % 3));
+            let (_, c) = d.update(&state(tick, femurs), Some(&g));
+            if c.is_some() {
+                calibration = c;
+            }
+        }
+        let c = calibration.expect("calibrated within 12 ticks");
+        assert_eq!(c.default_error_units, [2.0, 3.0, 2.0, 3.0, 2.0, 3.0]);
+        assert!((c.mean_error_units - 2.5).abs() < 1e-6);
+    }
+
+    fn calibrated() -> Detector {
+        let calibration = ContactCalibration {
+            tick: 0,
+            default_error_units: [2.5; NUM_LEGS],
+            mean_error_units: 2.5,
+            threshold_factor: 1.0,
+        };
+        Detector::new(
+            RobotModel::default(),
+            DetectorConfig::default(),
+            Some(calibration),
+        )
+    }
+
+    #[test]
+    fn contact_when_the_error_exceeds_the_threshold_while_lowering() {
+        let mut d = calibrated();
+        let g = gait(2, Some(LegId::RM));
+        let idle = (512, 512, false);
+        let mut femurs = [idle; NUM_LEGS];
+        // Goal held still (no lag): two ignored readings, then the error
+        // rises from 0 to 3 units, past e_thr = 2.5.
+        for (tick, error) in [(1u64, 4u16), (2, 1), (3, 0), (4, 1), (5, 2), (6, 3)] {
+            femurs[LegId::RM.index()] = (600, 600 - error, true);
+            let (c, _) = d.update(&state(tick, femurs), Some(&g));
+            let leg = c.legs[LegId::RM.index()];
+            assert!(leg.watching);
+            assert_eq!(leg.in_contact, tick == 6, "tick {tick}");
+            if leg.in_contact {
+                assert_eq!(leg.contact_tick, 6);
+            }
+        }
+    }
+
+    #[test]
+    fn lowering_lag_and_the_first_jerk_are_not_a_contact() {
+        let mut d = calibrated();
+        let g = gait(2, Some(LegId::LF));
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        // A jerk of 7 units at the start, then a steady lag of 4 units while
+        // the goal moves 6 units a tick: free air, no contact.
+        for (tick, lag) in [
+            (1u64, 7u16),
+            (2, 5),
+            (3, 4),
+            (4, 4),
+            (5, 3),
+            (6, 4),
+            (7, 4),
+            (8, 4),
+        ] {
+            let goal = 400 + 6 * tick as u16;
+            femurs[LegId::LF.index()] = (goal, goal - lag, true);
+            let (c, _) = d.update(&state(tick, femurs), Some(&g));
+            assert!(
+                !c.legs[0].in_contact,
+                "lag taken for contact at tick {tick}"
+            );
+        }
+        // The foot meets the ground: the error climbs above the 3-unit
+        // baseline by more than e_thr (2.5).
+        femurs[LegId::LF.index()] = (460, 454, true);
+        let (c, _) = d.update(&state(9, femurs), Some(&g));
+        assert!(c.legs[0].in_contact);
+    }
+
+    #[test]
+    fn a_leg_that_lands_early_is_stopped_by_the_ceiling() {
+        let mut d = calibrated();
+        let g = gait(2, Some(LegId::LF));
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        // Already loaded when the baseline is taken: the raw error passes
+        // 3 x 2.5 units at the fourth reading.
+        for (tick, error) in [(1u64, 1u16), (2, 4), (3, 6), (4, 8)] {
+            femurs[LegId::LF.index()] = (500, 500 - error, true);
+            let (c, _) = d.update(&state(tick, femurs), Some(&g));
+            assert_eq!(c.legs[0].in_contact, tick == 4, "tick {tick}");
+        }
+    }
+
+    #[test]
+    fn legs_not_lowering_are_never_in_contact() {
+        let mut d = calibrated();
+        let g = gait(2, None);
+        let femurs = [(600, 590, true); NUM_LEGS];
+        let (c, _) = d.update(&state(1, femurs), Some(&g));
+        assert!(c.legs.iter().all(|l| !l.in_contact && !l.watching));
+    }
+}

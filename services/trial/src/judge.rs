@@ -1,0 +1,230 @@
+//! Judging a trial from ground truth only.
+
+use hexapod_shared::TICK_S;
+use hexapod_shared::kinematics::JointKind;
+use hexapod_shared::legs::{LegId, joint_index};
+use hexapod_shared::messages::SimTruth;
+use hexapod_shared::robot::RobotModel;
+use hexapod_shared::scenario::Scenario;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+/// Body z axis further than this from vertical: tipped over.
+const TIP_DEG: f64 = 45.0;
+/// Most time the body may touch the terrain in a successful trial.
+const MAX_BODY_CONTACT_S: f64 = 2.0;
+/// Support and torque are judged once the robot has stood up and calibrated.
+const SETTLE_S: f64 = 2.0;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrialReport {
+    pub scenario: String,
+    pub gait: String,
+    pub success: bool,
+    pub reason: String,
+    pub distance_m: f64,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub realtime_factor: f64,
+    pub speed_m_per_s: f64,
+    pub max_tilt_deg: f64,
+    pub body_contact_s: f64,
+    pub min_support_legs: u32,
+    pub peak_femur_torque_frac: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    pub success: bool,
+    pub reason: String,
+}
+
+pub struct Judge {
+    goal_x_m: f64,
+    time_limit_s: f64,
+    stall_torque_nm: f64,
+    start_x_m: Option<f64>,
+    x_m: f64,
+    time_s: f64,
+    max_tilt_deg: f64,
+    body_contact_ticks: u64,
+    min_support_legs: u32,
+    peak_femur_torque_nm: f64,
+    last_tick: Option<u64>,
+}
+
+impl Judge {
+    pub fn new(scenario: &Scenario, time_limit_s: f64) -> Self {
+        Self {
+            goal_x_m: scenario.goal_x_m,
+            time_limit_s,
+            stall_torque_nm: RobotModel::default().servo.stall_torque_nm,
+            start_x_m: None,
+            x_m: scenario.start.x_m,
+            time_s: 0.0,
+            max_tilt_deg: 0.0,
+            body_contact_ticks: 0,
+            min_support_legs: 6,
+            peak_femur_torque_nm: 0.0,
+            last_tick: None,
+        }
+    }
+
+    /// Takes one tick of truth; true if it was a new tick.
+    pub fn observe(&mut self, truth: &SimTruth) -> bool {
+        if self.last_tick.is_some_and(|t| truth.tick <= t) {
+            return false;
+        }
+        self.last_tick = Some(truth.tick);
+        self.start_x_m.get_or_insert(truth.body_position_m[0]);
+        self.x_m = truth.body_position_m[0];
+        self.time_s = truth.time_s;
+        let [x, y, z, w] = truth.body_orientation_xyzw;
+        let q = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+        let tilt = (q * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees();
+        self.max_tilt_deg = self.max_tilt_deg.max(tilt);
+        if truth.body_contact {
+            self.body_contact_ticks += 1;
+        }
+        if truth.time_s >= SETTLE_S {
+            let support = truth.foot_contact.iter().filter(|&&c| c).count() as u32;
+            self.min_support_legs = self.min_support_legs.min(support);
+            for leg in LegId::ALL {
+                let torque =
+                    f64::from(truth.servo_torque_nm[joint_index(leg, JointKind::Femur)]).abs();
+                self.peak_femur_torque_nm = self.peak_femur_torque_nm.max(torque);
+            }
+        }
+        true
+    }
+
+    fn body_contact_s(&self) -> f64 {
+        self.body_contact_ticks as f64 * TICK_S
+    }
+
+    /// The verdict, once there is one.
+    pub fn outcome(&self) -> Option<Outcome> {
+        let fail = |reason: String| {
+            Some(Outcome {
+                success: false,
+                reason,
+            })
+        };
+        if self.max_tilt_deg > TIP_DEG {
+            return fail(format!("tipped over ({:.0} deg)", self.max_tilt_deg));
+        }
+        if self.body_contact_s() > MAX_BODY_CONTACT_S {
+            return fail(format!(
+                "body on the terrain for more than {MAX_BODY_CONTACT_S} s, at x = {:.2} m",
+                self.x_m
+            ));
+        }
+        if self.x_m >= self.goal_x_m {
+            return Some(Outcome {
+                success: true,
+                reason: "goal line crossed".into(),
+            });
+        }
+        if self.time_s >= self.time_limit_s {
+            return fail(format!(
+                "time limit: stuck at x = {:.2} m of {:.2} m",
+                self.x_m, self.goal_x_m
+            ));
+        }
+        None
+    }
+
+    pub fn stalled(&self) -> Outcome {
+        self.failed("the simulation stopped advancing")
+    }
+
+    pub fn failed(&self, why: &str) -> Outcome {
+        Outcome {
+            success: false,
+            reason: format!("{why} (at {:.1} s simulated)", self.time_s),
+        }
+    }
+
+    pub fn report(
+        &self,
+        scenario: &str,
+        gait: &str,
+        outcome: Outcome,
+        wall_time_s: f64,
+    ) -> TrialReport {
+        let distance = self.x_m - self.start_x_m.unwrap_or(self.x_m);
+        TrialReport {
+            scenario: scenario.to_string(),
+            gait: gait.to_string(),
+            success: outcome.success,
+            reason: outcome.reason,
+            distance_m: distance,
+            sim_time_s: self.time_s,
+            wall_time_s,
+            realtime_factor: if wall_time_s > 0.0 {
+                self.time_s / wall_time_s
+            } else {
+                0.0
+            },
+            speed_m_per_s: if self.time_s > 0.0 {
+                distance / self.time_s
+            } else {
+                0.0
+            },
+            max_tilt_deg: self.max_tilt_deg,
+            body_contact_s: self.body_contact_s(),
+            min_support_legs: self.min_support_legs,
+            peak_femur_torque_frac: self.peak_femur_torque_nm / self.stall_torque_nm,
+        }
+    }
+}
+
+/// Ground truth of every tick as CSV: time, body pose (roll/pitch/yaw in
+/// degrees), foot contacts and normal forces, femur torques.
+pub struct TruthCsv {
+    out: std::io::BufWriter<std::fs::File>,
+}
+
+impl TruthCsv {
+    pub fn create(path: &std::path::Path) -> Result<Self, String> {
+        use std::io::Write;
+        let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut out = std::io::BufWriter::new(file);
+        let mut header =
+            String::from("tick,time_s,x_m,y_m,z_m,roll_deg,pitch_deg,yaw_deg,body_contact");
+        for leg in LegId::ALL {
+            header.push_str(&format!(
+                ",{leg}_contact,{leg}_force_n,{leg}_femur_torque_nm"
+            ));
+        }
+        writeln!(out, "{header}").map_err(|e| e.to_string())?;
+        Ok(Self { out })
+    }
+
+    pub fn write(&mut self, t: &SimTruth) -> Result<(), String> {
+        use std::io::Write;
+        let [x, y, z, w] = t.body_orientation_xyzw;
+        let (roll, pitch, yaw) =
+            UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)).euler_angles();
+        let [px, py, pz] = t.body_position_m;
+        let mut line = format!(
+            "{},{:.3},{px:.4},{py:.4},{pz:.4},{:.2},{:.2},{:.2},{}",
+            t.tick,
+            t.time_s,
+            roll.to_degrees(),
+            pitch.to_degrees(),
+            yaw.to_degrees(),
+            u8::from(t.body_contact)
+        );
+        for leg in LegId::ALL {
+            let f = t.foot_force_n[leg.index()];
+            let force = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+            let torque = t.servo_torque_nm[joint_index(leg, JointKind::Femur)];
+            line.push_str(&format!(
+                ",{},{force:.2},{torque:.3}",
+                u8::from(t.foot_contact[leg.index()])
+            ));
+        }
+        writeln!(self.out, "{line}").map_err(|e| e.to_string())
+    }
+}
