@@ -14,29 +14,50 @@ fn trial(scenario_toml: &str, gait: &str) -> serde_json::Value {
     std::fs::write(&file, scenario_toml).unwrap();
     let mut run = ChildGuard::spawn(
         "hexapod-trial",
-        &["run", "--scenario", file.to_str().unwrap(), "--gait", gait, "--log-dir", dir.to_str().unwrap()],
+        &[
+            "run",
+            "--scenario",
+            file.to_str().unwrap(),
+            "--gait",
+            gait,
+            "--log-dir",
+            dir.to_str().unwrap(),
+        ],
         &unique_namespace("unused"),
     );
     let code = run.wait_exit(Duration::from_secs(600));
     let mut out = String::new();
     std::io::Read::read_to_string(run.child.stdout.as_mut().unwrap(), &mut out).unwrap();
     assert_eq!(code, Some(0), "trial did not run: {out}");
-    let report: serde_json::Value = serde_json::from_str(out.lines().last().expect("a report line")).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(out.lines().last().expect("a report line")).unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
     report
 }
 
 fn assert_walked_safely(report: &serde_json::Value) {
     assert_eq!(report["success"], true, "{report}");
-    assert!(report["min_support_legs"].as_u64().unwrap() >= 4, "{report}");
-    assert!(report["peak_femur_torque_frac"].as_f64().unwrap() < 0.6, "{report}");
+    assert!(
+        report["min_support_legs"].as_u64().unwrap() >= 4,
+        "{report}"
+    );
+    assert!(
+        report["peak_femur_torque_frac"].as_f64().unwrap() < 0.6,
+        "{report}"
+    );
     assert!(report["max_tilt_deg"].as_f64().unwrap() < 10.0, "{report}");
-    assert!(report["body_contact_s"].as_f64().unwrap() == 0.0, "{report}");
+    assert!(
+        report["body_contact_s"].as_f64().unwrap() == 0.0,
+        "{report}"
+    );
 }
 
 #[test]
 fn adaptive_gait_walks_on_flat_ground() {
-    let report = trial("name = \"short-flat\"\ngoal_x_m = 0.15\ntime_limit_s = 40\nfriction = 0.8\n", "adaptive");
+    let report = trial(
+        "name = \"short-flat\"\ngoal_x_m = 0.15\ntime_limit_s = 40\nfriction = 0.8\n",
+        "adaptive",
+    );
     assert_walked_safely(&report);
 }
 

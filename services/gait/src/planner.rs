@@ -277,7 +277,7 @@ impl Planner {
                     GaitKind::Adaptive => touched || foot.z <= nominal_z - cfg.max_depth_m + 1e-9,
                 };
                 if landed {
-                    if std::env::var_os("HEXAPOD_GAIT_DEBUG").is_some() {
+                    if std::env::var_os("HEXAPOD_DEBUG").is_some() {
                         let e = contact
                             .map(|c| c.legs[leg.index()].femur_error_units)
                             .unwrap_or(f32::NAN);
@@ -556,4 +556,222 @@ impl Planner {
 fn smooth(s: f64) -> f64 {
     let s = s.clamp(0.0, 1.0);
     s * s * (3.0 - 2.0 * s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hexapod_shared::messages::{LegContact, ServoReading, ServoSource};
+
+    fn state_with(tick: u64, angles: &[f64; NUM_JOINTS]) -> ServoState {
+        let servos = std::array::from_fn(|j| ServoReading {
+            last_read_tick: 0,
+            goal_units: ax12::rad_to_units(angles[j]),
+            present_units: ax12::rad_to_units(angles[j]),
+            load_raw: 0,
+            status_error_bits: 0,
+            fresh: true,
+            torque_enabled: true,
+            unresponsive: false,
+        });
+        ServoState {
+            tick,
+            time_s: tick as f64 * TICK_S,
+            command_tick: NEVER,
+            source: ServoSource::Simulator,
+            reads_this_tick: 18,
+            servos,
+        }
+    }
+
+    fn contact(tick: u64, leg: Option<LegId>) -> ContactState {
+        let none = LegContact {
+            contact_tick: NEVER,
+            femur_error_units: 0.0,
+            foot_body_m: [0.0; 3],
+            watching: false,
+            in_contact: false,
+            error_fresh: false,
+        };
+        let mut legs = [none; NUM_LEGS];
+        if let Some(l) = leg {
+            legs[l.index()].in_contact = true;
+            legs[l.index()].contact_tick = tick;
+        }
+        ContactState {
+            tick,
+            calibrated: true,
+            threshold_units: 2.0,
+            legs,
+        }
+    }
+
+    fn calibration() -> ContactCalibration {
+        ContactCalibration {
+            tick: 1000,
+            default_error_units: [2.0; NUM_LEGS],
+            mean_error_units: 2.0,
+            threshold_factor: 1.0,
+        }
+    }
+
+    #[test]
+    fn start_up_moves_smoothly_from_any_posture_to_the_stance() {
+        let robot = RobotModel::default();
+        let mut planner = Planner::new(robot.clone(), GaitConfig::new(GaitKind::Adaptive));
+        // A crouched, twisted posture.
+        let posture: [f64; NUM_JOINTS] = std::array::from_fn(|j| [0.4, -1.2, 2.3][j % 3]);
+        let mut previous = posture;
+        let mut tick = 0;
+        loop {
+            let out = planner.tick(&state_with(tick, &posture), None, None, None);
+            for (j, goal) in out.goals_rad.iter().enumerate() {
+                let step = (f64::from(*goal) - previous[j]).abs();
+                assert!(
+                    step <= 0.8 * TICK_S * 1.6,
+                    "joint {j} jumps {step} rad at tick {tick}"
+                );
+                previous[j] = f64::from(*goal);
+            }
+            if out.gait_state.mode != MODE_STARTING {
+                break;
+            }
+            tick += 1;
+            assert!(tick < 200, "start-up never ends");
+        }
+        for leg in LegId::ALL {
+            let stance = robot.stance_angles(leg);
+            for j in 0..3 {
+                assert!((previous[leg.index() * 3 + j] - stance[j]).abs() < 1e-6);
+            }
+        }
+        // Then it calibrates: the six femurs are read, two per tick in turn.
+        let out = planner.tick(&state_with(tick + 1, &previous), None, None, None);
+        assert_eq!(out.gait_state.mode, MODE_CALIBRATING);
+        assert_eq!(out.reads.len(), 6);
+    }
+
+    #[test]
+    fn a_leg_cycle_lifts_swings_lowers_until_contact_and_levels() {
+        let robot = RobotModel::default();
+        let config = GaitConfig::new(GaitKind::Adaptive);
+        let mut planner = Planner::new(robot.clone(), config);
+        let stance: [f64; NUM_JOINTS] =
+            std::array::from_fn(|j| robot.stance_angles(LegId::ALL[j / 3])[j % 3]);
+        let mut tick = 0;
+        // Stand up, then calibration arrives.
+        while planner
+            .tick(&state_with(tick, &stance), None, None, None)
+            .gait_state
+            .mode
+            == MODE_STARTING
+        {
+            tick += 1;
+        }
+        let mut phases = Vec::new();
+        let mut request = None;
+        let mut down_ticks = 0;
+        for _ in 0..200 {
+            tick += 1;
+            // Contact after 8 ticks of lowering.
+            let touching = (down_ticks >= 8).then_some(LegId::LF);
+            let c = contact(tick, touching);
+            let target = request.map(|r: LevelRequest| {
+                let feet: Vec<Vector3<f64>> = r
+                    .feet_body_m
+                    .iter()
+                    .map(|p| Vector3::new(p[0].into(), p[1].into(), p[2].into()))
+                    .collect();
+                let l = hexapod_shared::levelling::level(&feet, 0.1).unwrap();
+                BodyTarget {
+                    request_id: r.request_id,
+                    plane_abc: [0.0; 3],
+                    rotation: std::array::from_fn(|i| {
+                        std::array::from_fn(|j| l.rotation[(i, j)] as f32)
+                    }),
+                    translation_m: [
+                        l.translation.x as f32,
+                        l.translation.y as f32,
+                        l.translation.z as f32,
+                    ],
+                    feet_body_m: std::array::from_fn(|i| {
+                        [l.feet[i].x as f32, l.feet[i].y as f32, l.feet[i].z as f32]
+                    }),
+                }
+            });
+            let out = planner.tick(
+                &state_with(tick, &stance),
+                Some(&c),
+                Some(&calibration()),
+                target.as_ref(),
+            );
+            let phase = out.gait_state.phases[LegId::LF.index()];
+            if phase == LegPhase::Down {
+                down_ticks += 1;
+                // The swing leg's femur is read first.
+                assert_eq!(
+                    usize::from(out.reads[0]),
+                    joint_index(LegId::LF, JointKind::Femur)
+                );
+            }
+            if out.level_request.is_some() {
+                request = out.level_request;
+            }
+            if phases.last() != Some(&phase) {
+                phases.push(phase);
+            }
+            if planner.steps() == 1 {
+                break;
+            }
+        }
+        assert_eq!(
+            phases,
+            [
+                LegPhase::Up,
+                LegPhase::Forward,
+                LegPhase::Down,
+                LegPhase::BodyShift,
+                LegPhase::Stance
+            ]
+        );
+        let r = request.expect("a levelling request after landing");
+        // LF landed forward of its stance by half a stride, 8 steps below its lifted height.
+        let lf = r.feet_body_m[0];
+        let expect = robot.stance_foot(LegId::LF)
+            + Vector3::new(
+                config.stride_m / 2.0,
+                0.0,
+                config.lift_m - 8.0 * config.down_step_m,
+            );
+        assert!(
+            (f64::from(lf[0]) - expect.x).abs() < 1e-3
+                && (f64::from(lf[2]) - expect.z).abs() < 1.5 * config.down_step_m,
+            "{lf:?} vs {expect}"
+        );
+        // The body moved forward: every foot is further back now.
+        assert!(planner.feet[LegId::RM.index()].x < robot.stance_foot(LegId::RM).x - 1e-3);
+    }
+
+    #[test]
+    fn the_regular_gait_goes_down_to_the_nominal_height_without_sensing() {
+        let robot = RobotModel::default();
+        let mut planner = Planner::new(robot.clone(), GaitConfig::new(GaitKind::Regular));
+        let stance: [f64; NUM_JOINTS] =
+            std::array::from_fn(|j| robot.stance_angles(LegId::ALL[j / 3])[j % 3]);
+        let mut lowest = f64::INFINITY;
+        for tick in 0..400 {
+            let out = planner.tick(&state_with(tick, &stance), None, None, None);
+            assert!(out.level_request.is_none());
+            if out.gait_state.phases[LegId::LF.index()] == LegPhase::Down {
+                lowest = lowest.min(planner.feet[LegId::LF.index()].z);
+            }
+            if planner.steps() >= 1 {
+                break;
+            }
+        }
+        assert!(
+            (lowest - robot.stance_foot(LegId::LF).z).abs() < 1e-9,
+            "lowest {lowest}"
+        );
+    }
 }

@@ -14,7 +14,7 @@ use hexapod_shared::services::ServiceNames;
 use judge::{Judge, TrialReport};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Parser)]
@@ -58,14 +58,21 @@ const STALL_TIMEOUT: Duration = Duration::from_secs(30);
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    let shutdown = match ipc::shutdown_flag() {
+        Ok(flag) => flag,
+        Err(e) => {
+            eprintln!("hexapod-trial: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
     let result = match args.command {
-        Cmd::Run(run_args) => run_one(&run_args).map(|report| {
+        Cmd::Run(run_args) => run_one(&run_args, &shutdown).map(|report| {
             println!(
                 "{}",
                 serde_json::to_string(&report).expect("report serialises")
             );
         }),
-        Cmd::Table { time_limit } => table(time_limit),
+        Cmd::Table { time_limit } => table(time_limit, &shutdown),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -126,7 +133,7 @@ fn stop(service: &mut Service) {
     let _ = service.child.wait();
 }
 
-fn run_one(args: &RunArgs) -> Result<TrialReport, String> {
+fn run_one(args: &RunArgs, shutdown: &AtomicBool) -> Result<TrialReport, String> {
     let scenario = Scenario::resolve(&args.scenario).map_err(|e| e.to_string())?;
     if args.gait != "adaptive" && args.gait != "regular" {
         return Err(format!(
@@ -156,7 +163,6 @@ fn run_one(args: &RunArgs) -> Result<TrialReport, String> {
         log_dir.display()
     );
 
-    let shutdown = ipc::shutdown_flag().map_err(|e| e.to_string())?;
     let ipc = Ipc::open("judge", ServiceNames::new(&namespace)?).map_err(|e| e.to_string())?;
     let truths = ipc
         .subscriber::<SimTruth>(&ipc.names.sim_truth())
@@ -165,7 +171,7 @@ fn run_one(args: &RunArgs) -> Result<TrialReport, String> {
         .listener(&ServiceNames::event_of(&ipc.names.servo_state()))
         .map_err(|e| e.to_string())?;
 
-    let mut services = vec![
+    let mut services = [
         spawn(
             "sim",
             &["--scenario", &args.scenario, "--clock", "lockstep"],
@@ -225,20 +231,23 @@ fn run_one(args: &RunArgs) -> Result<TrialReport, String> {
     Ok(judge.report(&scenario.name, &args.gait, outcome, wall_time_s))
 }
 
-fn table(time_limit: Option<f64>) -> Result<(), String> {
+fn table(time_limit: Option<f64>, shutdown: &AtomicBool) -> Result<(), String> {
     println!(
         "| scenario | gait | success | reason | distance m | sim s | speed cm/s | max tilt deg | body contact s | min support legs | peak femur torque / stall | real-time factor |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for (name, _) in BUILT_INS {
         for gait in ["adaptive", "regular"] {
-            let r = run_one(&RunArgs {
-                scenario: name.to_string(),
-                gait: gait.to_string(),
-                time_limit,
-                log_dir: None,
-                truth_csv: None,
-            })?;
+            let r = run_one(
+                &RunArgs {
+                    scenario: name.to_string(),
+                    gait: gait.to_string(),
+                    time_limit,
+                    log_dir: None,
+                    truth_csv: None,
+                },
+                shutdown,
+            )?;
             println!(
                 "| {} | {} | {} | {} | {:.2} | {:.0} | {:.2} | {:.1} | {:.1} | {} | {:.2} | {:.1}x |",
                 r.scenario,
