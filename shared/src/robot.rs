@@ -234,6 +234,47 @@ impl RobotModel {
             .expect("validated robot models have a reachable stance")
     }
 
+    /// Servo ID of a joint (index as in messages).
+    pub fn servo_id(&self, joint: usize) -> u8 {
+        self.legs[joint / 3].servo_ids[joint % 3]
+    }
+
+    /// A real servo's raw position for a joint-frame position:
+    /// raw = 512 + direction * (joint - 512) + offset, clamped to 0..=1023.
+    pub fn joint_to_raw_units(&self, joint: usize, joint_units: u16) -> u16 {
+        let mount = &self.legs[joint / 3];
+        let (dir, offset) = (
+            i32::from(mount.servo_directions[joint % 3]),
+            i32::from(mount.servo_offsets_units[joint % 3]),
+        );
+        let raw = 512 + dir * (i32::from(joint_units) - 512) + offset;
+        raw.clamp(0, 1023) as u16
+    }
+
+    /// The joint-frame position of a real servo's raw position (inverse of
+    /// `joint_to_raw_units`), clamped to 0..=1023.
+    pub fn raw_to_joint_units(&self, joint: usize, raw_units: u16) -> u16 {
+        let mount = &self.legs[joint / 3];
+        let (dir, offset) = (
+            i32::from(mount.servo_directions[joint % 3]),
+            i32::from(mount.servo_offsets_units[joint % 3]),
+        );
+        let joint_units = 512 + dir * (i32::from(raw_units) - offset - 512);
+        joint_units.clamp(0, 1023) as u16
+    }
+
+    /// A Present Load register in the joint frame: a mirrored servo's
+    /// clockwise is the joint's positive direction.
+    pub fn raw_to_joint_load(&self, joint: usize, raw_load: u16) -> u16 {
+        let mirrored = self.legs[joint / 3].servo_directions[joint % 3] < 0;
+        let magnitude = raw_load & crate::ax12::LOAD_MAGNITUDE_MASK;
+        if mirrored && magnitude > 0 {
+            raw_load ^ crate::ax12::LOAD_CW_BIT
+        } else {
+            raw_load
+        }
+    }
+
     /// Mass of one leg's links (the coxa servo is counted in the body).
     pub fn leg_mass_kg(&self) -> f64 {
         self.links.coxa_mass_kg + self.links.femur_mass_kg + self.links.tibia_mass_kg
@@ -273,25 +314,55 @@ mod tests {
 
     #[test]
     fn stance_is_hand_computed() {
-        // Left middle leg: mount (0, 0.1, 0), pointing +y; foot 0.13 m out, 0.1 m down.
+        // Left middle leg: mount (0, 0.1, 0), pointing +y; foot 0.15 m out, 0.1 m down.
         let robot = RobotModel::default();
         let foot = robot.stance_foot(LegId::LM);
-        assert!((foot - Vector3::new(0.0, 0.23, -0.1)).norm() < 1e-12);
-        // Planar: radial 0.078, drop 0.1, d = 0.12682 m.
-        // cos(tibia) = (0.016084 - 0.004356 - 0.017689) / 0.017556 = -0.33954 -> 109.849 deg;
-        // femur = atan2(0.1, 0.078) - atan2(0.125098, 0.020841) = 52.047 - 80.542 = -28.496 deg.
+        assert!((foot - Vector3::new(0.0, 0.25, -0.1)).norm() < 1e-12);
+        // Planar: radial 0.15 - 0.052 = 0.098, drop 0.1, d^2 = 0.019604.
+        // cos(tibia) = (0.019604 - 0.004356 - 0.017689) / 0.017556 = -0.13904 -> 97.992 deg;
+        // femur = atan2(0.1, 0.098) - atan2(0.131708, 0.047508) = 45.579 - 70.165 = -24.587 deg.
         let [coxa, femur, tibia] = robot.stance_angles(LegId::LM);
         assert!(coxa.abs() < 1e-12);
         assert!(
-            (tibia.to_degrees() - 109.849).abs() < 0.001,
+            (tibia.to_degrees() - 97.992).abs() < 0.001,
             "{}",
             tibia.to_degrees()
         );
         assert!(
-            (femur.to_degrees() + 28.496).abs() < 0.001,
+            (femur.to_degrees() + 24.587).abs() < 0.001,
             "{}",
             femur.to_degrees()
         );
+    }
+
+    #[test]
+    fn raw_units_follow_offset_and_direction() {
+        let robot = RobotModel::from_toml_overrides(
+            "mirrored",
+            "[[legs]]\nleg = \"LF\"\nmount_m = [0.12, 0.06, 0.0]\nmount_yaw_deg = 45.0\nservo_ids = [1, 3, 5]\n\
+             servo_offsets_units = [10, -20, 0]\nservo_directions = [1, -1, 1]\n\
+             [[legs]]\nleg = \"LM\"\nmount_m = [0.0, 0.1, 0.0]\nmount_yaw_deg = 90.0\nservo_ids = [13, 15, 17]\nservo_offsets_units = [0, 0, 0]\nservo_directions = [1, 1, 1]\n\
+             [[legs]]\nleg = \"LR\"\nmount_m = [-0.12, 0.06, 0.0]\nmount_yaw_deg = 135.0\nservo_ids = [7, 9, 11]\nservo_offsets_units = [0, 0, 0]\nservo_directions = [1, 1, 1]\n\
+             [[legs]]\nleg = \"RF\"\nmount_m = [0.12, -0.06, 0.0]\nmount_yaw_deg = -45.0\nservo_ids = [2, 4, 6]\nservo_offsets_units = [0, 0, 0]\nservo_directions = [1, 1, 1]\n\
+             [[legs]]\nleg = \"RM\"\nmount_m = [0.0, -0.1, 0.0]\nmount_yaw_deg = -90.0\nservo_ids = [14, 16, 18]\nservo_offsets_units = [0, 0, 0]\nservo_directions = [1, 1, 1]\n\
+             [[legs]]\nleg = \"RR\"\nmount_m = [-0.12, -0.06, 0.0]\nmount_yaw_deg = -135.0\nservo_ids = [8, 10, 12]\nservo_offsets_units = [0, 0, 0]\nservo_directions = [1, 1, 1]\n",
+        )
+        .unwrap();
+        // Coxa: +10 offset. Femur: mirrored, -20 offset: joint 600 -> 512 - 88 - 20 = 404.
+        assert_eq!(robot.joint_to_raw_units(0, 600), 610);
+        assert_eq!(robot.joint_to_raw_units(1, 600), 404);
+        for joint in 0..3 {
+            for units in [0u16, 100, 512, 700, 1000] {
+                let raw = robot.joint_to_raw_units(joint, units);
+                if (1..1023).contains(&raw) {
+                    assert_eq!(robot.raw_to_joint_units(joint, raw), units);
+                }
+            }
+        }
+        assert_eq!(robot.servo_id(4), 15);
+        // A mirrored servo's clockwise load is the joint's counter-clockwise.
+        assert_eq!(robot.raw_to_joint_load(1, 0x400 | 100), 100);
+        assert_eq!(robot.raw_to_joint_load(0, 0x400 | 100), 0x400 | 100);
     }
 
     #[test]

@@ -2,9 +2,11 @@
 //! are driven like AX-12A servos, offered to the controller through the same
 //! iceoryx2 services as the real bus master.
 
+pub mod pty_server;
 pub mod readout;
 pub mod robot_body;
 pub mod server;
+pub mod servo_chain;
 pub mod servo_drive;
 pub mod stand;
 pub mod terrain;

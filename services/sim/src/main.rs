@@ -50,6 +50,48 @@ struct Args {
     /// Stop after this many ticks.
     #[arg(long)]
     max_ticks: Option<u64>,
+    /// Serve a virtual AX-12A chain on a pseudo-terminal linked at PATH
+    /// instead of the iceoryx2 servo interface: `hexapod-bus --port PATH`
+    /// then drives the simulated robot (real-time clock).
+    #[arg(long, value_name = "PATH")]
+    serve_pty: Option<PathBuf>,
+    /// Baud rate the virtual chain's timing models.
+    #[arg(long, default_value_t = 1_000_000)]
+    baud: u32,
+    /// USB adapter latency timer the virtual chain models (FTDI default 16 ms).
+    #[arg(long, default_value_t = 16.0)]
+    latency_timer_ms: f64,
+    /// Fault injection: drop every Nth reply of the virtual chain.
+    #[arg(long, value_name = "N")]
+    fault_drop_every: Option<u32>,
+    /// Fault injection: corrupt the checksum of every Nth reply.
+    #[arg(long, value_name = "N")]
+    fault_corrupt_every: Option<u32>,
+    /// Fault injection: servo IDs absent from the chain (comma separated).
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    fault_missing: Vec<u8>,
+    /// Fault injection: ID@SECONDS, the servo stops answering after that long.
+    #[arg(long, value_name = "ID@S", value_parser = parse_vanish)]
+    fault_vanish: Vec<(u8, f64)>,
+    /// Fault injection: ID:BITS, error bits (decimal) set in that servo's replies.
+    #[arg(long, value_name = "ID:BITS", value_parser = parse_error_bits)]
+    fault_error_bits: Vec<(u8, u8)>,
+}
+
+fn parse_vanish(text: &str) -> Result<(u8, f64), String> {
+    let (id, at) = text.split_once('@').ok_or("expected ID@SECONDS")?;
+    Ok((
+        id.parse().map_err(|e| format!("{e}"))?,
+        at.parse().map_err(|e| format!("{e}"))?,
+    ))
+}
+
+fn parse_error_bits(text: &str) -> Result<(u8, u8), String> {
+    let (id, bits) = text.split_once(':').ok_or("expected ID:BITS")?;
+    Ok((
+        id.parse().map_err(|e| format!("{e}"))?,
+        bits.parse().map_err(|e| format!("{e}"))?,
+    ))
 }
 
 fn main() -> ExitCode {
@@ -101,6 +143,37 @@ fn run(args: &Args) -> Result<(), String> {
     let shutdown = hexapod_shared::ipc::shutdown_flag().map_err(|e| e.to_string())?;
     let names = ServiceNames::from_env()?;
     let ipc = Ipc::open("sim", names).map_err(|e| e.to_string())?;
+    if let Some(link) = &args.serve_pty {
+        if !(args.latency_timer_ms.is_finite() && args.latency_timer_ms >= 0.0) || args.baud == 0 {
+            return Err("--latency-timer-ms must be >= 0 and --baud > 0".into());
+        }
+        let timing = hexapod_shared::bus_timing::BusTiming {
+            baud: args.baud,
+            return_delay_us: 0,
+            latency_timer_ms: args.latency_timer_ms,
+        };
+        let faults = hexapod_sim::servo_chain::Faults {
+            drop_every: args.fault_drop_every,
+            corrupt_every: args.fault_corrupt_every,
+            missing_ids: args.fault_missing.clone(),
+            vanish: args.fault_vanish.clone(),
+            error_bits: args.fault_error_bits.clone(),
+        };
+        let ticks = hexapod_sim::pty_server::serve_pty(
+            &mut world,
+            &ipc,
+            link,
+            timing,
+            faults,
+            &shutdown,
+            args.max_ticks,
+        )?;
+        eprintln!(
+            "hexapod-sim: stopped after {ticks} ticks, {:.2} s simulated",
+            world.time_s()
+        );
+        return Ok(());
+    }
     let options = ServerOptions {
         clock: match args.clock {
             ClockArg::Realtime => Clock::RealTime,
