@@ -12,6 +12,10 @@ use hexapod_shared::protocol::{BROADCAST_ID, Instruction, StatusError};
 use hexapod_shared::robot::RobotModel;
 use std::time::{Duration, Instant};
 
+/// A servo whose reads fail this many ticks in a row is reported gone (a
+/// single lost reply is line noise, not news).
+const GONE_AFTER_TICKS: u32 = 5;
+
 /// Bytes read per servo per tick: present position, speed and load (36..41).
 const READ_LENGTH: u8 = 6;
 
@@ -49,7 +53,10 @@ pub struct BusMaster {
     present: [bool; NUM_JOINTS],
     relax_mask: u32,
     last_error_bits: [u8; NUM_JOINTS],
-    last_unresponsive: [bool; NUM_JOINTS],
+    /// Consecutive ticks in which a servo's read failed.
+    failed_ticks: [u32; NUM_JOINTS],
+    /// Servos reported as gone (after `GONE_AFTER_TICKS` failed ticks).
+    reported_gone: [bool; NUM_JOINTS],
     pub tick: u64,
     command_tick: u64,
     started: Instant,
@@ -93,7 +100,8 @@ impl BusMaster {
             present: [false; NUM_JOINTS],
             relax_mask: 0,
             last_error_bits: [0; NUM_JOINTS],
-            last_unresponsive: [false; NUM_JOINTS],
+            failed_ticks: [0; NUM_JOINTS],
+            reported_gone: [false; NUM_JOINTS],
             tick: 0,
             command_tick: NEVER,
             started: Instant::now(),
@@ -105,6 +113,23 @@ impl BusMaster {
         Ok(master)
     }
 
+    /// A start-up transaction: a lost or corrupt reply is retried (twice);
+    /// there is no tick budget yet.
+    fn transact_retrying(
+        &mut self,
+        id: u8,
+        instruction: &Instruction,
+    ) -> Result<hexapod_shared::protocol::StatusPacket, LinkError> {
+        let mut last = LinkError::Timeout;
+        for _ in 0..3 {
+            match self.link.transact(id, instruction, self.read_timeout) {
+                Ok(status) => return Ok(status),
+                Err(e) => last = e,
+            }
+        }
+        Err(last)
+    }
+
     fn joint_name(&self, joint: usize) -> String {
         let (leg, kind) = joint_of_index(joint).expect("joint index");
         format!("{leg} {} (ID {})", kind.name(), self.robot.servo_id(joint))
@@ -114,11 +139,7 @@ impl BusMaster {
         let mut missing = Vec::new();
         for joint in 0..NUM_JOINTS {
             let id = self.robot.servo_id(joint);
-            let answered = (0..2).any(|_| {
-                self.link
-                    .transact(id, &Instruction::Ping, self.read_timeout)
-                    .is_ok()
-            });
+            let answered = self.transact_retrying(id, &Instruction::Ping).is_ok();
             self.present[joint] = answered;
             if !answered {
                 missing.push(self.joint_name(joint));
@@ -143,15 +164,15 @@ impl BusMaster {
     }
 
     fn check_models(&mut self) -> Result<(), String> {
-        for joint in (0..NUM_JOINTS).filter(|&j| self.present[j]) {
+        let present = self.present;
+        for joint in (0..NUM_JOINTS).filter(|&j| present[j]) {
             let id = self.robot.servo_id(joint);
             let read = Instruction::Read {
                 address: reg::MODEL_NUMBER.address,
                 length: 2,
             };
             let status = self
-                .link
-                .transact(id, &read, self.read_timeout)
+                .transact_retrying(id, &read)
                 .map_err(|e| format!("reading the model of {}: {e}", self.joint_name(joint)))?;
             let model = status.params.first().copied().map_or(0, u16::from)
                 | status
@@ -201,15 +222,12 @@ impl BusMaster {
                 address: reg::CW_COMPLIANCE_MARGIN.address,
                 length: 4,
             };
-            let status = self
-                .link
-                .transact(id, &read, self.read_timeout)
-                .map_err(|e| {
-                    format!(
-                        "reading back the settings of {}: {e}",
-                        self.joint_name(joint)
-                    )
-                })?;
+            let status = self.transact_retrying(id, &read).map_err(|e| {
+                format!(
+                    "reading back the settings of {}: {e}",
+                    self.joint_name(joint)
+                )
+            })?;
             let want = [
                 servo.compliance_margin_units as u8,
                 servo.compliance_margin_units as u8,
@@ -235,7 +253,7 @@ impl BusMaster {
         for joint in (0..NUM_JOINTS).filter(|&j| present[j]) {
             let started = Instant::now();
             let timeout = self.read_timeout;
-            let ok = self.read_servo(joint, 0, timeout) || self.read_servo(joint, 0, timeout);
+            let ok = (0..3).any(|_| self.read_servo(joint, 0, timeout));
             durations.push(started.elapsed());
             if !ok {
                 return Err(format!(
@@ -490,17 +508,21 @@ impl BusMaster {
                 );
                 self.last_error_bits[j] = bits;
             }
-            let unresponsive = self.readings[j].unresponsive && self.present[j];
-            if unresponsive != self.last_unresponsive[j] {
-                if unresponsive {
+            if self.readings[j].fresh {
+                if self.reported_gone[j] {
+                    eprintln!("hexapod-bus: {} answers again", self.joint_name(j));
+                    self.reported_gone[j] = false;
+                }
+                self.failed_ticks[j] = 0;
+            } else if self.readings[j].unresponsive && self.present[j] {
+                self.failed_ticks[j] += 1;
+                if self.failed_ticks[j] == GONE_AFTER_TICKS {
                     eprintln!(
-                        "hexapod-bus: {} stopped answering; the others go on",
+                        "hexapod-bus: {} stopped answering ({GONE_AFTER_TICKS} ticks without a reply); the others go on",
                         self.joint_name(j)
                     );
-                } else {
-                    eprintln!("hexapod-bus: {} answers again", self.joint_name(j));
+                    self.reported_gone[j] = true;
                 }
-                self.last_unresponsive[j] = unresponsive;
             }
         }
     }
