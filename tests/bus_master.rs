@@ -10,7 +10,7 @@ use hexapod_shared::legs::NUM_JOINTS;
 use hexapod_shared::messages::{JointCommand, ServoSource, ServoState};
 use hexapod_shared::robot::RobotModel;
 use hexapod_shared::services::ServiceNames;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// A simulator serving a chain on a pty, with extra (fault) arguments.
@@ -40,7 +40,7 @@ fn chain(ns: &str, extra: &[&str]) -> (ChildGuard, PathBuf) {
     (sim, link)
 }
 
-fn bus(ns: &str, link: &PathBuf, extra: &[&str]) -> ChildGuard {
+fn bus(ns: &str, link: &Path, extra: &[&str]) -> ChildGuard {
     let mut args = vec!["--port", link.to_str().unwrap(), "--latency-timer-ms", "1"];
     args.extend_from_slice(extra);
     ChildGuard::spawn("hexapod-bus", &args, ns)

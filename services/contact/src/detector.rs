@@ -14,9 +14,10 @@
 //! detector ignores the first readings of each down phase and then measures
 //! the free-air error itself: contact is declared when the error exceeds the
 //! lowest error seen so far in this down phase (never less than 0) by more
-//! than the threshold. Whatever the lag is, it is in that baseline. A hard
-//! ceiling (`max_error_factor` times the threshold, from the raw error)
-//! stops a leg that met the ground while the baseline was being measured.
+//! than the threshold. Whatever the lag is, it is in that baseline (with the
+//! real bus the present position is read right after a goal step, and the
+//! free-air lag reaches 8 to 18 units). A hard ceiling on the raw error, the
+//! compliance slope (full torque), stops a leg whatever the baseline.
 
 use hexapod_shared::ax12;
 use hexapod_shared::kinematics::JointKind;
@@ -37,9 +38,9 @@ pub struct DetectorConfig {
     pub calibration_samples: u32,
     /// Readings of a down phase ignored before detection starts.
     pub ignored_readings: u32,
-    /// Contact whatever the baseline once the raw error passes this many
-    /// thresholds (servo safety).
-    pub max_error_factor: f64,
+    /// Contact whatever the baseline once the raw error passes this fraction
+    /// of the compliance slope, i.e. of full torque (servo safety).
+    pub max_error_slope_fraction: f64,
 }
 
 impl Default for DetectorConfig {
@@ -48,7 +49,7 @@ impl Default for DetectorConfig {
             threshold_factor: 1.0,
             calibration_samples: 4,
             ignored_readings: 2,
-            max_error_factor: 3.0,
+            max_error_slope_fraction: 1.0,
         }
     }
 }
@@ -172,6 +173,8 @@ impl Detector {
     fn track(&mut self, leg: LegId, state: &ServoState, down: bool) {
         let threshold = self.threshold_units();
         let config = self.config;
+        let ceiling =
+            config.max_error_slope_fraction * f64::from(self.robot.servo.compliance_slope_units);
         let femur = state.servos[joint_index(leg, JointKind::Femur)];
         let foot = self.foot_from_present(leg, state);
         let t = &mut self.legs[leg.index()];
@@ -202,7 +205,13 @@ impl Detector {
             return;
         };
         let baseline = t.baseline_units.unwrap_or(error).max(0.0);
-        if error - baseline > threshold || error > config.max_error_factor * threshold {
+        if std::env::var_os("HEXAPOD_DEBUG").is_some() {
+            eprintln!(
+                "tick {} {leg}: goal {} present {} baseline {baseline}",
+                state.tick, femur.goal_units, femur.present_units
+            );
+        }
+        if error - baseline > threshold || error > ceiling {
             t.in_contact = true;
             t.contact_tick = state.tick;
             t.foot_body_m = foot;
@@ -363,8 +372,8 @@ mod tests {
         let g = gait(2, Some(LegId::LF));
         let mut femurs = [(512, 512, false); NUM_LEGS];
         // Already loaded when the baseline is taken: the raw error passes
-        // 3 x 2.5 units at the fourth reading.
-        for (tick, error) in [(1u64, 1u16), (2, 4), (3, 6), (4, 8)] {
+        // the 32-unit slope (full torque) at the fourth reading.
+        for (tick, error) in [(1u64, 1u16), (2, 4), (3, 31), (4, 33)] {
             femurs[LegId::LF.index()] = (500, 500 - error, true);
             let (c, _) = d.update(&state(tick, femurs), Some(&g));
             assert_eq!(c.legs[0].in_contact, tick == 4, "tick {tick}");

@@ -82,12 +82,12 @@ fn apply_registers(world: &mut World, chain: &Mutex<Chain>) {
 /// Present position, load and moving flag from the physics into the registers.
 fn update_registers(world: &World, chain: &mut Chain, load_raw: &[u16; NUM_JOINTS]) {
     let robot = world.robot();
-    for j in 0..NUM_JOINTS {
+    for (j, &load) in load_raw.iter().enumerate() {
         let present = ax12::rad_to_units(world.joint_angle_rad(j));
         if let Some(servo) = chain.servo_mut(robot.servo_id(j)) {
             servo.set(reg::PRESENT_POSITION, robot.joint_to_raw_units(j, present));
             // Mirroring the load's direction is its own inverse.
-            servo.set(reg::PRESENT_LOAD, robot.raw_to_joint_load(j, load_raw[j]));
+            servo.set(reg::PRESENT_LOAD, robot.raw_to_joint_load(j, load));
             let moving = world.joint_velocity_rad_s(j).abs() > 0.05;
             servo.set(reg::MOVING, u16::from(moving));
         }

@@ -166,12 +166,15 @@ fn run_chain(
             };
             let mut bytes = encode_status(&status);
             replies += 1;
-            if faults.drop_every.is_some_and(|n| n > 0 && replies % n == 0) {
+            if faults
+                .drop_every
+                .is_some_and(|n| n > 0 && replies.is_multiple_of(n))
+            {
                 continue;
             }
             if faults
                 .corrupt_every
-                .is_some_and(|n| n > 0 && replies % n == 0)
+                .is_some_and(|n| n > 0 && replies.is_multiple_of(n))
             {
                 let last = bytes.len() - 1;
                 bytes[last] ^= 0x5A;

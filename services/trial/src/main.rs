@@ -51,6 +51,10 @@ struct RunArgs {
     /// Also write the ground truth of every tick to this CSV file.
     #[arg(long)]
     truth_csv: Option<PathBuf>,
+    /// Through the bus master: the sim serves a virtual AX-12A chain on a
+    /// pty (real time, 16 ms adapter latency) and `hexapod-bus` drives it.
+    #[arg(long)]
+    via_bus: bool,
 }
 
 /// No new simulated tick for this long: the system is stuck.
@@ -171,17 +175,52 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool) -> Result<TrialReport, String>
         .listener(&ServiceNames::event_of(&ipc.names.servo_state()))
         .map_err(|e| e.to_string())?;
 
-    let mut services = [
-        spawn(
+    let mut services = Vec::new();
+    if args.via_bus {
+        let link = log_dir.join("servo-bus");
+        let link_text = link.to_string_lossy().to_string();
+        services.push(spawn(
+            "sim",
+            &[
+                "--scenario",
+                &args.scenario,
+                "--serve-pty",
+                &link_text,
+                "--latency-timer-ms",
+                "16",
+            ],
+            &namespace,
+            &log_dir,
+        )?);
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while !link.exists() {
+            if Instant::now() > deadline {
+                return Err(format!("the simulator did not create {}", link.display()));
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        services.push(spawn(
+            "bus",
+            &["--port", &link_text, "--latency-timer-ms", "16"],
+            &namespace,
+            &log_dir,
+        )?);
+    } else {
+        services.push(spawn(
             "sim",
             &["--scenario", &args.scenario, "--clock", "lockstep"],
             &namespace,
             &log_dir,
-        )?,
-        spawn("leveller", &[], &namespace, &log_dir)?,
-        spawn("contact", &[], &namespace, &log_dir)?,
-        spawn("gait", &["--gait", &args.gait], &namespace, &log_dir)?,
-    ];
+        )?);
+    }
+    services.push(spawn("leveller", &[], &namespace, &log_dir)?);
+    services.push(spawn("contact", &[], &namespace, &log_dir)?);
+    services.push(spawn(
+        "gait",
+        &["--gait", &args.gait],
+        &namespace,
+        &log_dir,
+    )?);
     let started = Instant::now();
     let mut judge = Judge::new(&scenario, time_limit_s);
     let mut csv = match &args.truth_csv {
@@ -245,6 +284,7 @@ fn table(time_limit: Option<f64>, shutdown: &AtomicBool) -> Result<(), String> {
                     time_limit,
                     log_dir: None,
                     truth_csv: None,
+                    via_bus: false,
                 },
                 shutdown,
             )?;

@@ -1,0 +1,131 @@
+//! Reads per tick the bus master achieves against the virtual AX-12A chain,
+//! next to what the bus timing model computes: `cargo bench --bench bus_reads`.
+//! Latency timer 16 ms and 1 ms, return delay 500 us and 0, 1 Mbps.
+
+use hexapod_shared::TICK_S;
+use hexapod_shared::bus_timing::BusTiming;
+use hexapod_shared::ipc::Ipc;
+use hexapod_shared::messages::ServoState;
+use hexapod_shared::services::ServiceNames;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin(name: &str) -> std::path::PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().and_then(|p| p.parent()).unwrap().join(name)
+}
+
+struct Kill(Child);
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .arg("-INT")
+            .arg(self.0.id().to_string())
+            .status();
+        let _ = self.0.wait();
+    }
+}
+
+/// Mean, min and max reads per tick, and the p99 tick period.
+fn measure(latency_ms: f64, return_delay_us: u32, ticks: usize) -> (f64, u8, u8, f64) {
+    let ns = format!(
+        "busbench-{}-{latency_ms}-{return_delay_us}",
+        std::process::id()
+    );
+    let link = std::env::temp_dir().join(format!("{ns}.pty"));
+    let lat = latency_ms.to_string();
+    let _sim = Kill(
+        Command::new(bin("hexapod-sim"))
+            .args([
+                "--scenario",
+                "flat",
+                "--serve-pty",
+                link.to_str().unwrap(),
+                "--latency-timer-ms",
+                &lat,
+            ])
+            .env("HEXAPOD_NS", &ns)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("hexapod-sim (build the workspace in release first)"),
+    );
+    while !link.exists() {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let ipc = Ipc::open("bus-bench", ServiceNames::new(&ns).unwrap()).unwrap();
+    let states = ipc
+        .subscriber::<ServoState>(&ipc.names.servo_state())
+        .unwrap();
+    let _bus = Kill(
+        Command::new(bin("hexapod-bus"))
+            .args([
+                "--port",
+                link.to_str().unwrap(),
+                "--latency-timer-ms",
+                &lat,
+                "--return-delay-us",
+            ])
+            .arg(return_delay_us.to_string())
+            .env("HEXAPOD_NS", &ns)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("hexapod-bus"),
+    );
+    let mut reads = Vec::new();
+    let mut periods = Vec::new();
+    let mut last_time = None;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while reads.len() < ticks && Instant::now() < deadline {
+        while let Some(s) = states.receive().unwrap() {
+            if s.tick == 0 {
+                continue;
+            }
+            reads.push(s.reads_this_tick);
+            if let Some(t) = last_time {
+                periods.push(s.time_s - t);
+            }
+            last_time = Some(s.time_s);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let mean = reads.iter().map(|&r| f64::from(r)).sum::<f64>() / reads.len().max(1) as f64;
+    periods.sort_by(f64::total_cmp);
+    let p99 = periods
+        .get(periods.len() * 99 / 100)
+        .copied()
+        .unwrap_or(f64::NAN);
+    (
+        mean,
+        *reads.iter().min().unwrap_or(&0),
+        *reads.iter().max().unwrap_or(&0),
+        p99,
+    )
+}
+
+fn main() {
+    if std::env::args().any(|a| a == "--list") {
+        return;
+    }
+    println!(
+        "| latency timer | return delay | model reads/tick (of 18 servos) | achieved mean (min-max) over 200 ticks | tick period p99 |"
+    );
+    println!("|---|---|---|---|---|");
+    for latency_ms in [16.0, 1.0] {
+        for return_delay_us in [500u32, 0] {
+            let model = BusTiming {
+                baud: 1_000_000,
+                return_delay_us,
+                latency_timer_ms: latency_ms,
+            }
+            .reads_per_tick(TICK_S, 18, 6);
+            let (mean, min, max, p99) = measure(latency_ms, return_delay_us, 200);
+            println!(
+                "| {latency_ms} ms | {return_delay_us} us | {model} ({}) | {mean:.2} ({min}-{max}) | {:.1} ms |",
+                model.min(18),
+                p99 * 1e3
+            );
+        }
+    }
+}
