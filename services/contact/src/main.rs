@@ -10,6 +10,7 @@ use hexapod_shared::ipc::{self, Ipc, Woken};
 use hexapod_shared::messages::{ContactCalibration, ContactState, GaitState, ServoState};
 use hexapod_shared::robot::RobotModel;
 use hexapod_shared::services::ServiceNames;
+use iceoryx2::port::update_connections::UpdateConnections;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
@@ -25,6 +26,50 @@ struct Args {
     /// Contact when the femur error exceeds this times e_thr (paper: 1.0).
     #[arg(long, default_value_t = DetectorConfig::default().threshold_factor)]
     threshold_factor: f64,
+}
+
+/// The calibration as saved between runs of this process, so that a
+/// restarted detector has it at once (iceoryx2's history dies with the
+/// publisher that held it).
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct SavedCalibration {
+    tick: u64,
+    default_error_units: [f32; 6],
+    mean_error_units: f32,
+    threshold_factor: f32,
+}
+
+/// `$HEXAPOD_STATE_DIR` (the supervisor's run directory) or the temp dir.
+fn calibration_path(namespace: &str) -> PathBuf {
+    let dir = std::env::var_os("HEXAPOD_STATE_DIR").map_or_else(std::env::temp_dir, PathBuf::from);
+    dir.join(format!("hexapod-{namespace}-calibration.toml"))
+}
+
+fn load_calibration(path: &std::path::Path) -> Option<ContactCalibration> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let saved: SavedCalibration = toml::from_str(&text).ok()?;
+    let valid = saved.mean_error_units.is_finite()
+        && saved.default_error_units.iter().all(|e| e.is_finite());
+    valid.then_some(ContactCalibration {
+        tick: saved.tick,
+        default_error_units: saved.default_error_units,
+        mean_error_units: saved.mean_error_units,
+        threshold_factor: saved.threshold_factor,
+    })
+}
+
+fn save_calibration(path: &std::path::Path, c: &ContactCalibration) -> Result<(), String> {
+    let saved = SavedCalibration {
+        tick: c.tick,
+        default_error_units: c.default_error_units,
+        mean_error_units: c.mean_error_units,
+        threshold_factor: c.threshold_factor,
+    };
+    let text = toml::to_string(&saved).map_err(|e| e.to_string())?;
+    // Write then rename: a crash mid-write never leaves half a file.
+    let tmp = path.with_extension("toml.new");
+    std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn main() -> ExitCode {
@@ -70,7 +115,17 @@ fn run(args: &Args) -> Result<(), String> {
         threshold_factor: args.threshold_factor,
         ..DetectorConfig::default()
     };
-    let mut detector = Detector::new(robot, config, None);
+    let saved_at = calibration_path(n.namespace());
+    let saved = load_calibration(&saved_at);
+    if let Some(c) = &saved {
+        eprintln!(
+            "hexapod-contact: calibration from {}: e_thr = {:.2} units",
+            saved_at.display(),
+            c.mean_error_units
+        );
+        ipc::publish(&calibrations, *c).map_err(e)?;
+    }
+    let mut detector = Detector::new(robot, config, saved);
     let mut gait: Option<GaitState> = None;
     let mut last_tick = None;
     eprintln!("hexapod-contact: ready, namespace {}", n.namespace());
@@ -93,11 +148,17 @@ fn run(args: &Args) -> Result<(), String> {
         let (contact, calibration) = detector.update(&state, gait.as_ref());
         if let Some(c) = calibration {
             ipc::publish(&calibrations, c).map_err(e)?;
+            if let Err(err) = save_calibration(&saved_at, &c) {
+                eprintln!("hexapod-contact: warning: cannot save the calibration: {err}");
+            }
             eprintln!(
                 "hexapod-contact: calibrated at tick {}: e_thr = {:.2} units (per leg {:?})",
                 c.tick, c.mean_error_units, c.default_error_units
             );
         }
+        // Late joiners (a restarted gait planner) get the calibration from
+        // the history only when the publisher looks for new subscribers.
+        let _ = calibrations.update_connections();
         ipc::publish(&contacts, contact).map_err(e)?;
         contact_event.notify().map_err(|err| format!("{err:?}"))?;
     }

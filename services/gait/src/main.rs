@@ -161,6 +161,17 @@ fn run(args: &Args) -> Result<(), String> {
         if last_tick == Some(state.tick) {
             continue;
         }
+        if last_tick.is_some_and(|t| state.tick < t) {
+            // The servo side restarted (a new simulator or bus master): its
+            // robot is not where this planner left it. Start over from it.
+            eprintln!(
+                "hexapod-gait: the servo side restarted (tick {} after {}); starting over",
+                state.tick,
+                last_tick.unwrap_or(0)
+            );
+            planner = Planner::new(planner.robot().clone(), config);
+            calibration = None;
+        }
         last_tick = Some(state.tick);
         let contact = if kind == GaitKind::Adaptive {
             wait_for(&contacts, &contact_event, CONTACT_WAIT, |c| {

@@ -129,6 +129,8 @@ pub struct Planner {
     pub unreachable: u64,
     /// Body shifts cut short because a foot could not follow.
     pub clipped_shifts: u64,
+    /// Ticks a lowering leg was held for want of a contact state.
+    pub blind_ticks: u64,
 }
 
 impl Planner {
@@ -152,11 +154,16 @@ impl Planner {
             calibrated: false,
             unreachable: 0,
             clipped_shifts: 0,
+            blind_ticks: 0,
         }
     }
 
     fn swing_leg(&self) -> LegId {
         LegId::GAIT_ORDER[self.order_pos]
+    }
+
+    pub fn robot(&self) -> &RobotModel {
+        &self.robot
     }
 
     pub fn steps(&self) -> u64 {
@@ -178,6 +185,12 @@ impl Planner {
         let leg = self.swing_leg();
         let cfg = self.config;
         match self.stage.clone() {
+            Stage::StartUp { ticks: 0, .. } if state.command_tick != NEVER => {
+                // Goals are in force: another gait planner was driving the
+                // robot (this one was restarted). Pick up where it is.
+                self.resume(state, calibration.is_some());
+                return self.tick(state, contact, calibration, target);
+            }
             Stage::StartUp { ticks: 0, .. } => {
                 // From whatever posture the servos report: never jump.
                 let from: [f64; NUM_JOINTS] = std::array::from_fn(|j| {
@@ -272,11 +285,16 @@ impl Planner {
                     });
                 let foot = self.feet[leg.index()];
                 let nominal_z = self.stance[leg.index()].z;
+                // No word from the contact detector this tick (it is being
+                // restarted): hold the leg rather than lower it blind.
+                let blind = cfg.kind == GaitKind::Adaptive && contact.is_none();
                 let landed = match cfg.kind {
                     GaitKind::Regular => foot.z <= nominal_z + 1e-9,
                     GaitKind::Adaptive => touched || foot.z <= nominal_z - cfg.max_depth_m + 1e-9,
                 };
-                if landed {
+                if blind && !landed {
+                    self.blind_ticks += 1;
+                } else if landed {
                     if std::env::var_os("HEXAPOD_DEBUG").is_some() {
                         let e = contact
                             .map(|c| c.legs[leg.index()].femur_error_units)
@@ -388,6 +406,78 @@ impl Planner {
             self.swing_reads()
         };
         self.output(state.tick, reads, mode, level_request)
+    }
+
+    /// Resumes a walk from the goals in force: no stand-up, no jump. The
+    /// feet are where the goals put them; a foot more than 1 cm above the
+    /// plane of the others is the swing leg, to be lowered; else the next leg
+    /// is the one furthest behind its stance point (the metachronal order
+    /// swings the rearmost foot next).
+    fn resume(&mut self, state: &ServoState, calibrated: bool) {
+        for j in 0..NUM_JOINTS {
+            self.angles[j] = ax12::units_to_rad(state.servos[j].goal_units);
+        }
+        for leg in LegId::ALL {
+            let i = leg.index() * 3;
+            let angles = [self.angles[i], self.angles[i + 1], self.angles[i + 2]];
+            self.feet[leg.index()] = self.robot.leg_geometry(leg).forward(&angles);
+        }
+        let lifted = LegId::ALL.iter().copied().map(|leg| {
+            let others: Vec<Vector3<f64>> = LegId::ALL
+                .iter()
+                .filter(|&&l| l != leg)
+                .map(|l| self.feet[l.index()])
+                .collect();
+            let height = hexapod_shared::plane::Plane::fit(&others).map_or(0.0, |p| {
+                let f = self.feet[leg.index()];
+                f.z - p.height_at(f.x, f.y)
+            });
+            (leg, height)
+        });
+        let (highest, height) = lifted.fold((LegId::LF, f64::NEG_INFINITY), |best, x| {
+            if x.1 > best.1 { x } else { best }
+        });
+        let rearmost = LegId::ALL
+            .iter()
+            .copied()
+            .min_by(|a, b| {
+                let da = self.feet[a.index()].x - self.stance[a.index()].x;
+                let db = self.feet[b.index()].x - self.stance[b.index()].x;
+                da.total_cmp(&db)
+            })
+            .unwrap_or(LegId::LF);
+        let (leg, swinging) = if height > 0.01 {
+            (highest, true)
+        } else {
+            (rearmost, false)
+        };
+        self.order_pos = LegId::GAIT_ORDER
+            .iter()
+            .position(|&l| l == leg)
+            .unwrap_or(0);
+        self.calibrated = calibrated;
+        self.stage = match (self.config.kind, calibrated, swinging) {
+            (GaitKind::Adaptive, false, _) => Stage::Calibrate {
+                since_tick: state.tick,
+            },
+            (_, _, true) => {
+                self.liftoff = self.feet[leg.index()] - Vector3::new(0.0, 0.0, height);
+                Stage::Down {
+                    since_tick: state.tick,
+                }
+            }
+            _ => self.begin_up(),
+        };
+        eprintln!(
+            "hexapod-gait: resuming at tick {} from the goals in force: {} {}",
+            state.tick,
+            leg,
+            if swinging {
+                "was swinging; lowering it"
+            } else {
+                "steps next"
+            }
+        );
     }
 
     /// Moves the swing foot towards `desired`; if the leg cannot reach it,

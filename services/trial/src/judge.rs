@@ -31,6 +31,12 @@ pub struct TrialReport {
     pub body_contact_s: f64,
     pub min_support_legs: u32,
     pub peak_femur_torque_frac: f64,
+    /// Largest change of any joint goal between consecutive commands.
+    pub max_goal_jump_rad: f64,
+    /// Largest change at the first command of a restarted gait planner.
+    pub max_resume_jump_rad: f64,
+    /// Processes killed and restarted during the trial.
+    pub restarts: u32,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -51,6 +57,8 @@ pub struct Judge {
     min_support_legs: u32,
     peak_femur_torque_nm: f64,
     last_tick: Option<u64>,
+    /// Simulated time of earlier simulator runs (restarts).
+    time_offset_s: f64,
 }
 
 impl Judge {
@@ -67,18 +75,25 @@ impl Judge {
             min_support_legs: 6,
             peak_femur_torque_nm: 0.0,
             last_tick: None,
+            time_offset_s: 0.0,
         }
     }
 
     /// Takes one tick of truth; true if it was a new tick.
     pub fn observe(&mut self, truth: &SimTruth) -> bool {
+        if truth.tick == 0 && self.last_tick.is_some_and(|t| t > 0) {
+            // A restarted simulator: a new world from its first tick on.
+            // Its clock starts again; the trial's does not.
+            self.time_offset_s = self.time_s;
+            self.last_tick = None;
+        }
         if self.last_tick.is_some_and(|t| truth.tick <= t) {
             return false;
         }
         self.last_tick = Some(truth.tick);
         self.start_x_m.get_or_insert(truth.body_position_m[0]);
         self.x_m = truth.body_position_m[0];
-        self.time_s = truth.time_s;
+        self.time_s = self.time_offset_s + truth.time_s;
         let [x, y, z, w] = truth.body_orientation_xyzw;
         let q = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
         let tilt = (q * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees();
@@ -87,6 +102,7 @@ impl Judge {
             self.body_contact_ticks += 1;
         }
         if truth.time_s >= SETTLE_S {
+            // (Per simulator run: a restarted robot stands up again.)
             let support = truth.foot_contact.iter().filter(|&&c| c).count() as u32;
             self.min_support_legs = self.min_support_legs.min(support);
             for leg in LegId::ALL {
@@ -96,6 +112,10 @@ impl Judge {
             }
         }
         true
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.time_s
     }
 
     fn body_contact_s(&self) -> f64 {
@@ -175,7 +195,42 @@ impl Judge {
             body_contact_s: self.body_contact_s(),
             min_support_legs: self.min_support_legs,
             peak_femur_torque_frac: self.peak_femur_torque_nm / self.stall_torque_nm,
+            max_goal_jump_rad: 0.0,
+            max_resume_jump_rad: 0.0,
+            restarts: 0,
         }
+    }
+}
+
+/// Goal continuity: how far any joint's goal moves from one command to the
+/// next, and at the first command after a gait planner restart.
+#[derive(Debug, Default)]
+pub struct GoalJumps {
+    previous: Option<[f32; hexapod_shared::legs::NUM_JOINTS]>,
+    resume_pending: bool,
+    pub max_jump_rad: f64,
+    pub max_resume_jump_rad: f64,
+}
+
+impl GoalJumps {
+    pub fn expect_resume(&mut self) {
+        self.resume_pending = true;
+    }
+
+    pub fn observe(&mut self, command: &hexapod_shared::messages::JointCommand) {
+        if let Some(previous) = self.previous {
+            let jump = previous
+                .iter()
+                .zip(command.goal_rad)
+                .map(|(a, b)| f64::from((b - a).abs()))
+                .fold(0.0, f64::max);
+            self.max_jump_rad = self.max_jump_rad.max(jump);
+            if self.resume_pending {
+                self.max_resume_jump_rad = self.max_resume_jump_rad.max(jump);
+                self.resume_pending = false;
+            }
+        }
+        self.previous = Some(command.goal_rad);
     }
 }
 

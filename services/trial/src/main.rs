@@ -8,7 +8,7 @@ mod judge;
 
 use clap::{Parser, Subcommand};
 use hexapod_shared::ipc::{self, Ipc, Woken};
-use hexapod_shared::messages::SimTruth;
+use hexapod_shared::messages::{JointCommand, SimTruth};
 use hexapod_shared::scenario::{BUILT_INS, Scenario};
 use hexapod_shared::services::ServiceNames;
 use judge::{Judge, TrialReport};
@@ -51,6 +51,10 @@ struct RunArgs {
     /// Also write the ground truth of every tick to this CSV file.
     #[arg(long)]
     truth_csv: Option<PathBuf>,
+    /// NAME@SECONDS: kill -9 that service (sim, bus, contact, gait,
+    /// leveller) at that simulated time and restart it at once. Repeatable.
+    #[arg(long, value_parser = parse_kill)]
+    kill: Vec<(String, f64)>,
     /// Through the bus master: the sim serves a virtual AX-12A chain on a
     /// pty (real time, 16 ms adapter latency) and `hexapod-bus` drives it.
     #[arg(long)]
@@ -87,6 +91,12 @@ fn main() -> ExitCode {
     }
 }
 
+fn parse_kill(text: &str) -> Result<(String, f64), String> {
+    let (name, at) = text.split_once('@').ok_or("expected NAME@SECONDS")?;
+    let at: f64 = at.parse().map_err(|e| format!("{e}"))?;
+    Ok((name.to_string(), at))
+}
+
 fn bin_dir() -> PathBuf {
     std::env::current_exe()
         .ok()
@@ -97,6 +107,20 @@ fn bin_dir() -> PathBuf {
 struct Service {
     name: &'static str,
     child: Child,
+    args: Vec<String>,
+    namespace: String,
+    log_dir: PathBuf,
+}
+
+impl Service {
+    /// SIGKILL, then the same process again (as the supervisor would).
+    fn kill_and_restart(&mut self) -> Result<(), String> {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let args: Vec<&str> = self.args.iter().map(String::as_str).collect();
+        *self = spawn(self.name, &args, &self.namespace, &self.log_dir)?;
+        Ok(())
+    }
 }
 
 fn spawn(
@@ -106,7 +130,11 @@ fn spawn(
     log_dir: &Path,
 ) -> Result<Service, String> {
     let binary = bin_dir().join(format!("hexapod-{name}"));
-    let log = std::fs::File::create(log_dir.join(format!("{name}.log")))
+    // Appending: a restarted process adds to its log.
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log_dir.join(format!("{name}.log")))
         .map_err(|e| format!("log file: {e}"))?;
     let child = Command::new(&binary)
         .args(args)
@@ -116,7 +144,13 @@ fn spawn(
         .stderr(log)
         .spawn()
         .map_err(|e| format!("cannot start {}: {e}", binary.display()))?;
-    Ok(Service { name, child })
+    Ok(Service {
+        name,
+        child,
+        args: args.iter().map(|a| a.to_string()).collect(),
+        namespace: namespace.to_string(),
+        log_dir: log_dir.to_path_buf(),
+    })
 }
 
 /// SIGINT, then up to 5 s for a clean exit, then SIGKILL.
@@ -227,6 +261,12 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool) -> Result<TrialReport, String>
         Some(path) => Some(judge::TruthCsv::create(path)?),
         None => None,
     };
+    let commands = ipc
+        .subscriber::<JointCommand>(&ipc.names.joint_command())
+        .map_err(|e| e.to_string())?;
+    let mut kills = args.kill.clone();
+    kills.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let mut jumps = judge::GoalJumps::default();
     let mut last_progress = Instant::now();
     let verdict = loop {
         if shutdown.load(Ordering::Relaxed) {
@@ -245,7 +285,28 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool) -> Result<TrialReport, String>
             }
             progressed |= new;
         }
+        while let Some(command) = commands.receive().map_err(|e| format!("{e:?}"))? {
+            jumps.observe(&command);
+        }
         if progressed {
+            last_progress = Instant::now();
+        }
+        while let Some((name, at)) = kills.first().cloned() {
+            if judge.time_s() < at {
+                break;
+            }
+            kills.remove(0);
+            let Some(service) = services.iter_mut().find(|s| s.name == name) else {
+                return Err(format!("--kill {name}: no such service in this trial"));
+            };
+            eprintln!(
+                "hexapod-trial: kill -9 {name} at {:.1} s simulated, and restart it",
+                judge.time_s()
+            );
+            service.kill_and_restart()?;
+            if name == "gait" {
+                jumps.expect_resume();
+            }
             last_progress = Instant::now();
         }
         if let Some(outcome) = judge.outcome() {
@@ -267,7 +328,11 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool) -> Result<TrialReport, String>
         stop(service);
     }
     let outcome = verdict?;
-    Ok(judge.report(&scenario.name, &args.gait, outcome, wall_time_s))
+    let mut report = judge.report(&scenario.name, &args.gait, outcome, wall_time_s);
+    report.max_goal_jump_rad = jumps.max_jump_rad;
+    report.max_resume_jump_rad = jumps.max_resume_jump_rad;
+    report.restarts = args.kill.len() as u32;
+    Ok(report)
 }
 
 fn table(time_limit: Option<f64>, shutdown: &AtomicBool) -> Result<(), String> {
@@ -285,6 +350,7 @@ fn table(time_limit: Option<f64>, shutdown: &AtomicBool) -> Result<(), String> {
                     log_dir: None,
                     truth_csv: None,
                     via_bus: false,
+                    kill: Vec::new(),
                 },
                 shutdown,
             )?;
