@@ -76,6 +76,9 @@ pub fn serve(
     let mut truth = TickTruth::default();
     let started = Instant::now();
     let mut max_cycle_us = 0u32;
+    let mut pending: Option<JointCommand> = None;
+    let mut last_tick_start: Option<Instant> = None;
+    let mut timing = RealTimeTiming::default();
 
     // Start-up: every servo read once, as the bus master does before any goal.
     readout.read_all(tick, |j| sample(world, &truth, j));
@@ -98,9 +101,15 @@ pub fn serve(
 
     loop {
         if shutdown.load(Ordering::Relaxed) {
+            if options.clock == Clock::RealTime {
+                timing.report();
+            }
             return Ok((Stopped::Shutdown, summary));
         }
         if options.max_ticks.is_some_and(|max| tick >= max) {
+            if options.clock == Clock::RealTime {
+                timing.report();
+            }
             return Ok((Stopped::MaxTicks, summary));
         }
         let command = match options.clock {
@@ -117,9 +126,14 @@ pub fn serve(
                     None => return Ok((Stopped::Shutdown, summary)),
                 }
             }
-            Clock::RealTime => newest_command(&commands)?,
+            Clock::RealTime => pending.take().or(newest_command(&commands)?),
         };
         let cycle_start = Instant::now();
+        if let Some(previous) = last_tick_start.replace(cycle_start) {
+            timing
+                .periods_s
+                .push((cycle_start - previous).as_secs_f64());
+        }
         if let Some(command) = command {
             summary.rejected_goals += apply_command(world, &command);
             command_tick = command.tick;
@@ -131,6 +145,7 @@ pub fn serve(
         tick += 1;
         readout.read_listed(tick, &read_list, |j| sample(world, &truth, j));
         publish_all(world, &readout, tick, command_tick, &truth)?;
+        let published = Instant::now();
         summary.ticks = tick;
 
         let cycle_us = cycle_start.elapsed().as_micros().min(u128::from(u32::MAX)) as u32;
@@ -142,7 +157,35 @@ pub fn serve(
                 // Missed: restart the schedule rather than rushing to catch up.
                 next_deadline = now;
             } else {
-                std::thread::sleep(next_deadline - now);
+                // Wait for the command answering this tick (its latency is
+                // measured), keep the newest for the next tick.
+                let mut answered = false;
+                // The event wait's timeout can overshoot by a scheduler tick
+                // (4 ms seen here): it is only used while that much time is
+                // left; the rest is slept (and spun) precisely.
+                let coarse = Duration::from_millis(5);
+                while !answered {
+                    let now = Instant::now();
+                    if now + coarse >= next_deadline {
+                        break;
+                    }
+                    if ipc::wait_event(&command_event, next_deadline - now - coarse)?
+                        == ipc::Woken::Interrupted
+                    {
+                        break;
+                    }
+                    while let Some(c) = commands
+                        .receive()
+                        .map_err(|e| IpcError(format!("receiving a command: {e:?}")))?
+                    {
+                        if c.tick == tick && !answered {
+                            answered = true;
+                            timing.latencies_s.push(published.elapsed().as_secs_f64());
+                        }
+                        pending = Some(*c);
+                    }
+                }
+                precise_sleep_until(next_deadline);
             }
             next_deadline += Duration::from_secs_f64(TICK_S);
         }
@@ -157,6 +200,59 @@ pub fn serve(
                 uptime_s: started.elapsed().as_secs_f64(),
             },
         )?;
+    }
+}
+
+/// Sleeps until `due`, spinning the last 200 us (a plain sleep overshoots
+/// by up to a scheduler tick).
+fn precise_sleep_until(due: Instant) {
+    loop {
+        let now = Instant::now();
+        if now >= due {
+            return;
+        }
+        let left = due - now;
+        if left > Duration::from_micros(300) {
+            std::thread::sleep(left - Duration::from_micros(200));
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// Tick periods and state-to-command latencies of a real-time run.
+#[derive(Debug, Default)]
+struct RealTimeTiming {
+    periods_s: Vec<f64>,
+    latencies_s: Vec<f64>,
+}
+
+fn percentiles_ms(values: &mut [f64]) -> String {
+    if values.is_empty() {
+        return "none".into();
+    }
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize] * 1e3;
+    format!(
+        "p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        at(0.5),
+        at(0.99),
+        at(1.0)
+    )
+}
+
+impl RealTimeTiming {
+    /// One line a benchmark can parse.
+    fn report(&mut self) {
+        let mut jitter: Vec<f64> = self.periods_s.iter().map(|p| (p - TICK_S).abs()).collect();
+        eprintln!(
+            "hexapod-sim: real-time timing over {} ticks: period {}; jitter {}; state-to-command latency ({} answered) {}",
+            self.periods_s.len() + 1,
+            percentiles_ms(&mut self.periods_s),
+            percentiles_ms(&mut jitter),
+            self.latencies_s.len(),
+            percentiles_ms(&mut self.latencies_s)
+        );
     }
 }
 
