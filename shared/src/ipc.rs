@@ -152,6 +152,53 @@ impl Ipc {
     }
 }
 
+/// Publishes a process's own timing every tick it handles (`ServiceStats`),
+/// so a monitor can show it without any change to the process.
+pub struct StatsReporter {
+    publisher: Publisher<IpcService, crate::messages::ServiceStats, ()>,
+    started: std::time::Instant,
+    max_cycle_us: u32,
+    late_ticks: u64,
+}
+
+impl StatsReporter {
+    /// Reporter of process `name` (`sim`, `bus`, `contact`, `gait`, `leveller`).
+    pub fn new(ipc: &Ipc, name: &str) -> Result<Self, IpcError> {
+        Ok(Self {
+            publisher: ipc.publisher(&ipc.names.stats(name))?,
+            started: std::time::Instant::now(),
+            max_cycle_us: 0,
+            late_ticks: 0,
+        })
+    }
+
+    /// One handled tick and how long its processing took.
+    pub fn report(&mut self, tick: u64, cycle: std::time::Duration) -> Result<(), IpcError> {
+        let cycle_us = cycle.as_micros().min(u128::from(u32::MAX)) as u32;
+        self.max_cycle_us = self.max_cycle_us.max(cycle_us);
+        if cycle.as_secs_f64() > crate::TICK_S {
+            self.late_ticks += 1;
+        }
+        publish(
+            &self.publisher,
+            crate::messages::ServiceStats {
+                tick,
+                pid: std::process::id(),
+                last_cycle_us: cycle_us,
+                max_cycle_us: self.max_cycle_us,
+                late_ticks: self.late_ticks,
+                uptime_s: self.started.elapsed().as_secs_f64(),
+            },
+        )
+    }
+
+    /// Counts a tick that missed its deadline for reasons outside the
+    /// measured processing (e.g. the servo side's schedule slipped).
+    pub fn count_late(&mut self) {
+        self.late_ticks += 1;
+    }
+}
+
 /// What a wait for an event ended with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Woken {

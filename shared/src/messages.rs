@@ -9,6 +9,7 @@
 
 use crate::legs::{NUM_JOINTS, NUM_LEGS};
 use iceoryx2::prelude::ZeroCopySend;
+use serde::Serialize;
 
 /// Marks a tick that never happened (e.g. a servo never read).
 pub const NEVER: u64 = u64::MAX;
@@ -16,7 +17,7 @@ pub const NEVER: u64 = u64::MAX;
 pub const MAX_READS: usize = NUM_JOINTS;
 
 /// Which process produces the servo state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub enum ServoSource {
     Simulator = 0,
@@ -24,7 +25,7 @@ pub enum ServoSource {
 }
 
 /// What is known about one servo after a tick.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct ServoReading {
     /// Tick of the last successful read of present position and load, or [`NEVER`].
@@ -59,7 +60,7 @@ impl ServoReading {
 
 /// The servo side's state after a tick: published once per tick by the
 /// simulator or the bus master, with history, so late joiners get it at once.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct ServoState {
     pub tick: u64,
@@ -74,7 +75,7 @@ pub struct ServoState {
 }
 
 /// Goals for all 18 servos and the servos to read on the next tick.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct JointCommand {
     /// Tick of the servo state this command answers. In lockstep the
@@ -113,7 +114,7 @@ impl JointCommand {
 
 /// The contact detector's calibration (paper eq. 1), published with history
 /// so that a process starting or restarting later gets it.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct ContactCalibration {
     /// Tick at which calibration finished.
@@ -127,7 +128,7 @@ pub struct ContactCalibration {
 }
 
 /// Contact of one leg as the contact detector sees it.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct LegContact {
     /// Tick at which contact was declared, or [`NEVER`].
@@ -145,7 +146,7 @@ pub struct LegContact {
 }
 
 /// The contact detector's output, once per tick.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct ContactState {
     pub tick: u64,
@@ -156,7 +157,7 @@ pub struct ContactState {
 }
 
 /// Phase of a leg in the gait cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub enum LegPhase {
     Stance = 0,
@@ -168,7 +169,7 @@ pub enum LegPhase {
 }
 
 /// What the gait planner is doing, once per tick.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct GaitState {
     pub tick: u64,
@@ -186,7 +187,7 @@ pub struct GaitState {
 }
 
 /// Footholds sent to the leveller after a leg has landed.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct LevelRequest {
     pub request_id: u64,
@@ -199,7 +200,7 @@ pub struct LevelRequest {
 
 /// The leveller's answer: the new body pose relative to the current one and
 /// the foot positions in the new body frame (paper eqs. 2-8).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct BodyTarget {
     pub request_id: u64,
@@ -213,7 +214,7 @@ pub struct BodyTarget {
 
 /// The simulator's ground truth. For the monitor, judges and tests only:
 /// no controller may read it.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct SimTruth {
     pub tick: u64,
@@ -237,7 +238,7 @@ pub struct SimTruth {
 
 /// Timing of a service, published by every process once per tick it handles,
 /// so the monitor can show it without touching the service.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]
 pub struct ServiceStats {
     pub tick: u64,

@@ -112,10 +112,12 @@ fn run(args: &Args) -> Result<(), String> {
         n.namespace()
     );
 
+    let mut stats = ipc::StatsReporter::new(&ipc, "bus").map_err(e)?;
     let period = Duration::from_secs_f64(TICK_S);
     let mut next = Instant::now() + period;
     let (mut overruns, mut refused) = (0u64, 0u64);
     while !shutdown.load(Ordering::Relaxed) {
+        let cycle_start = Instant::now();
         let command = ipc::latest(&commands).map_err(e)?;
         let (state, report) = master.tick(command.as_ref(), next);
         refused += report.rejected_goals as u64;
@@ -127,9 +129,11 @@ fn run(args: &Args) -> Result<(), String> {
         }
         ipc::publish(&states, state).map_err(e)?;
         state_event.notify().map_err(|err| format!("{err:?}"))?;
+        stats.report(state.tick, cycle_start.elapsed()).map_err(e)?;
         let now = Instant::now();
         if now > next {
             overruns += 1;
+            stats.count_late();
             next = now + period;
         } else {
             std::thread::sleep(next - now);

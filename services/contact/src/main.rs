@@ -126,6 +126,7 @@ fn run(args: &Args) -> Result<(), String> {
         ipc::publish(&calibrations, *c).map_err(e)?;
     }
     let mut detector = Detector::new(robot, config, saved);
+    let mut stats = ipc::StatsReporter::new(&ipc, "contact").map_err(e)?;
     let mut gait: Option<GaitState> = None;
     let mut last_tick = None;
     eprintln!("hexapod-contact: ready, namespace {}", n.namespace());
@@ -145,6 +146,7 @@ fn run(args: &Args) -> Result<(), String> {
             continue;
         }
         last_tick = Some(state.tick);
+        let cycle_start = std::time::Instant::now();
         let (contact, calibration) = detector.update(&state, gait.as_ref());
         if let Some(c) = calibration {
             ipc::publish(&calibrations, c).map_err(e)?;
@@ -161,6 +163,7 @@ fn run(args: &Args) -> Result<(), String> {
         let _ = calibrations.update_connections();
         ipc::publish(&contacts, contact).map_err(e)?;
         contact_event.notify().map_err(|err| format!("{err:?}"))?;
+        stats.report(state.tick, cycle_start.elapsed()).map_err(e)?;
     }
     eprintln!("hexapod-contact: stopped");
     Ok(())

@@ -140,6 +140,7 @@ fn run(args: &Args) -> Result<(), String> {
         .map_err(e)?;
 
     let mut planner = Planner::new(robot, config);
+    let mut stats = ipc::StatsReporter::new(&ipc, "gait").map_err(e)?;
     let mut calibration: Option<ContactCalibration> = None;
     let mut target: Option<BodyTarget> = None;
     let mut last_tick = None;
@@ -193,6 +194,7 @@ fn run(args: &Args) -> Result<(), String> {
         if let Some(t) = ipc::latest(&targets).map_err(e)? {
             target = Some(t);
         }
+        let cycle_start = Instant::now();
         let out = planner.tick(
             &state,
             contact.as_ref(),
@@ -206,6 +208,7 @@ fn run(args: &Args) -> Result<(), String> {
         )
         .map_err(e)?;
         command_event.notify().map_err(|err| format!("{err:?}"))?;
+        stats.report(state.tick, cycle_start.elapsed()).map_err(e)?;
         if let Some(request) = out.level_request {
             ipc::publish(&requests, request).map_err(e)?;
             request_event.notify().map_err(|err| format!("{err:?}"))?;

@@ -68,6 +68,7 @@ fn run() -> Result<(), String> {
         .map_err(|e| e.to_string())?;
     eprintln!("hexapod-leveller: ready, namespace {}", n.namespace());
     let mut answered = 0u64;
+    let mut stats = ipc::StatsReporter::new(&ipc, "leveller").map_err(|e| e.to_string())?;
     while !shutdown.load(Ordering::Relaxed) {
         if ipc::wait_event(&request_event, Duration::from_millis(100)).map_err(|e| e.to_string())?
             == Woken::Interrupted
@@ -76,11 +77,15 @@ fn run() -> Result<(), String> {
         }
         // A request older than the newest is already out of date.
         if let Some(request) = ipc::latest(&requests).map_err(|e| e.to_string())? {
+            let cycle_start = std::time::Instant::now();
             match answer(&request) {
                 Some(target) => {
                     ipc::publish(&targets, target).map_err(|e| e.to_string())?;
                     target_event.notify().map_err(|e| format!("{e:?}"))?;
                     answered += 1;
+                    stats
+                        .report(request.tick, cycle_start.elapsed())
+                        .map_err(|e| e.to_string())?;
                 }
                 None => eprintln!(
                     "hexapod-leveller: request {} has no foothold plane; not answered",

@@ -14,7 +14,7 @@ use hexapod_shared::TICK_S;
 use hexapod_shared::ax12;
 use hexapod_shared::ipc::{self, Ipc, IpcError, IpcService};
 use hexapod_shared::legs::NUM_JOINTS;
-use hexapod_shared::messages::{JointCommand, NEVER, ServiceStats, ServoState, SimTruth};
+use hexapod_shared::messages::{JointCommand, NEVER, ServoState, SimTruth};
 use hexapod_shared::services::ServiceNames;
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -63,7 +63,7 @@ pub fn serve(
     let names = &ipc.names;
     let state_pub = ipc.publisher::<ServoState>(&names.servo_state())?;
     let truth_pub = ipc.publisher::<SimTruth>(&names.sim_truth())?;
-    let stats_pub = ipc.publisher::<ServiceStats>(&names.stats("sim"))?;
+    let mut stats = ipc::StatsReporter::new(ipc, "sim")?;
     let state_event = ipc.notifier(&ServiceNames::event_of(&names.servo_state()))?;
     let commands = ipc.subscriber::<JointCommand>(&names.joint_command())?;
     let command_event = ipc.listener(&ServiceNames::event_of(&names.joint_command()))?;
@@ -74,8 +74,6 @@ pub fn serve(
     let mut command_tick = NEVER;
     let mut read_list: Vec<u8> = Vec::new();
     let mut truth = TickTruth::default();
-    let started = Instant::now();
-    let mut max_cycle_us = 0u32;
     let mut pending: Option<JointCommand> = None;
     let mut last_tick_start: Option<Instant> = None;
     let mut timing = RealTimeTiming::default();
@@ -148,12 +146,12 @@ pub fn serve(
         let published = Instant::now();
         summary.ticks = tick;
 
-        let cycle_us = cycle_start.elapsed().as_micros().min(u128::from(u32::MAX)) as u32;
-        max_cycle_us = max_cycle_us.max(cycle_us);
+        let cycle = cycle_start.elapsed();
         if options.clock == Clock::RealTime {
             let now = Instant::now();
             if now > next_deadline {
                 summary.late_ticks += 1;
+                stats.count_late();
                 // Missed: restart the schedule rather than rushing to catch up.
                 next_deadline = now;
             } else {
@@ -189,17 +187,7 @@ pub fn serve(
             }
             next_deadline += Duration::from_secs_f64(TICK_S);
         }
-        ipc::publish(
-            &stats_pub,
-            ServiceStats {
-                tick,
-                pid: std::process::id(),
-                last_cycle_us: cycle_us,
-                max_cycle_us,
-                late_ticks: summary.late_ticks,
-                uptime_s: started.elapsed().as_secs_f64(),
-            },
-        )?;
+        stats.report(tick, cycle)?;
     }
 }
 

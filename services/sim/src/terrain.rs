@@ -3,6 +3,8 @@
 
 use hexapod_shared::scenario::Scenario;
 use rapier3d::parry::query::Ray;
+/// The collider set terrains are built into (re-exported for tools that draw terrains).
+pub use rapier3d::prelude::ColliderSet;
 use rapier3d::prelude::*;
 
 /// Collision group of the robot's colliders.

@@ -1,0 +1,227 @@
+//! The live terminal view.
+
+use crate::record::Recorder;
+use crate::{Inputs, PROCESSES};
+use hexapod_shared::ipc::IpcService;
+use hexapod_shared::kinematics::JointKind;
+use hexapod_shared::legs::{LegId, joint_index};
+use hexapod_shared::messages::{
+    BodyTarget, ContactCalibration, ContactState, GaitState, ServiceStats, ServoState, SimTruth,
+};
+use iceoryx2::port::subscriber::Subscriber;
+use nalgebra::{Quaternion, UnitQuaternion};
+use std::collections::VecDeque;
+use std::fmt::Write;
+use std::time::{Duration, Instant};
+
+/// Seen within this long: alive.
+const ALIVE: Duration = Duration::from_secs(1);
+
+pub struct Screen {
+    namespace: String,
+    servo: Option<(Instant, ServoState)>,
+    truth: Option<(Instant, SimTruth)>,
+    contact: Option<(Instant, ContactState)>,
+    calibration: Option<ContactCalibration>,
+    gait: Option<(Instant, GaitState)>,
+    target: Option<BodyTarget>,
+    stats: Vec<(&'static str, Option<(Instant, ServiceStats)>)>,
+    /// Arrival times of servo states over the last second (tick rate).
+    ticks: VecDeque<Instant>,
+}
+
+fn drain<
+    T: Copy + std::fmt::Debug + serde::Serialize + iceoryx2::prelude::ZeroCopySend + 'static,
+>(
+    subscriber: &Subscriber<IpcService, T, ()>,
+    topic: &str,
+    recorder: &mut Option<&mut Recorder>,
+) -> Result<Vec<T>, String> {
+    let mut out = Vec::new();
+    while let Some(sample) = subscriber.receive().map_err(|e| format!("{e:?}"))? {
+        if let Some(r) = recorder.as_deref_mut() {
+            r.write(topic, &*sample)?;
+        }
+        out.push(*sample);
+    }
+    Ok(out)
+}
+
+impl Screen {
+    pub fn new(namespace: &str) -> Screen {
+        Screen {
+            namespace: namespace.to_string(),
+            servo: None,
+            truth: None,
+            contact: None,
+            calibration: None,
+            gait: None,
+            target: None,
+            stats: PROCESSES.iter().map(|p| (*p, None)).collect(),
+            ticks: VecDeque::new(),
+        }
+    }
+
+    /// Takes whatever arrived (recording it all).
+    pub fn take(
+        &mut self,
+        inputs: &Inputs,
+        mut recorder: Option<&mut Recorder>,
+    ) -> Result<(), String> {
+        let now = Instant::now();
+        let n = hexapod_shared::services::ServiceNames::new(&self.namespace)?;
+        for s in drain(&inputs.servo, &n.servo_state(), &mut recorder)? {
+            self.ticks.push_back(now);
+            self.servo = Some((now, s));
+        }
+        while self
+            .ticks
+            .front()
+            .is_some_and(|t| now.duration_since(*t) > Duration::from_secs(1))
+        {
+            self.ticks.pop_front();
+        }
+        if let Some(t) = drain(&inputs.truth, &n.sim_truth(), &mut recorder)?.pop() {
+            self.truth = Some((now, t));
+        }
+        drain(&inputs.command, &n.joint_command(), &mut recorder)?;
+        if let Some(c) = drain(&inputs.contact, &n.contact_state(), &mut recorder)?.pop() {
+            self.contact = Some((now, c));
+        }
+        if let Some(c) = drain(&inputs.calibration, &n.contact_calibration(), &mut recorder)?.pop()
+        {
+            self.calibration = Some(c);
+        }
+        if let Some(g) = drain(&inputs.gait, &n.gait_state(), &mut recorder)?.pop() {
+            self.gait = Some((now, g));
+        }
+        drain(&inputs.level_request, &n.level_request(), &mut recorder)?;
+        if let Some(t) = drain(&inputs.body_target, &n.body_target(), &mut recorder)?.pop() {
+            self.target = Some(t);
+        }
+        for ((name, subscriber), (_, slot)) in inputs.stats.iter().zip(self.stats.iter_mut()) {
+            if let Some(s) = drain(subscriber, &n.stats(name), &mut recorder)?.pop() {
+                *slot = Some((now, s));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn render(&self) -> String {
+        let now = Instant::now();
+        let alive = |at: Option<Instant>| at.is_some_and(|t| now.duration_since(t) < ALIVE);
+        let mut out = String::from("\x1b[H\x1b[2J");
+        let _ = writeln!(
+            out,
+            "hexapod-monitor  namespace {}   {} ticks/s",
+            self.namespace,
+            self.ticks.len()
+        );
+        let _ = writeln!(
+            out,
+            "\nservice   alive  tick       cycle us  max us   late ticks"
+        );
+        for (name, stats) in &self.stats {
+            match stats {
+                Some((at, s)) => {
+                    let _ = writeln!(
+                        out,
+                        "{name:<9} {:<6} {:<10} {:<9} {:<8} {}",
+                        if alive(Some(*at)) { "yes" } else { "NO" },
+                        s.tick,
+                        s.last_cycle_us,
+                        s.max_cycle_us,
+                        s.late_ticks
+                    );
+                }
+                None => {
+                    let _ = writeln!(out, "{name:<9} -");
+                }
+            }
+        }
+        if let Some((_, g)) = &self.gait {
+            let mode = ["starting", "calibrating", "walking", "holding"]
+                .get(usize::from(g.mode))
+                .unwrap_or(&"?");
+            let _ = writeln!(
+                out,
+                "\ngait: {mode}, {} leg cycles, gait {}",
+                g.steps,
+                if g.gait == 0 { "adaptive" } else { "regular" }
+            );
+        }
+        let threshold = self.contact.map(|(_, c)| c.threshold_units);
+        let _ = writeln!(
+            out,
+            "e_thr {}",
+            self.calibration
+                .map_or("not calibrated".to_string(), |c| format!(
+                    "{:.2} units",
+                    c.mean_error_units
+                ))
+        );
+        let _ = writeln!(
+            out,
+            "\nleg  phase      femur err (age)  threshold  contact  elevation"
+        );
+        for leg in LegId::ALL {
+            let phase = self.gait.map_or("-".to_string(), |(_, g)| {
+                format!("{:?}", g.phases[leg.index()])
+            });
+            // The error as last read, and how many ticks ago: with two
+            // reads a tick most femurs are stale most of the time.
+            let error = self.servo.map_or("-".to_string(), |(_, s)| {
+                let femur = s.servos[joint_index(leg, JointKind::Femur)];
+                match femur.age_ticks(s.tick) {
+                    Some(age) => format!("{:>4} ({age:>3}t)", femur.error_units()),
+                    None => "never read".to_string(),
+                }
+            });
+            let contact = self.contact.map_or("-", |(_, c)| {
+                let l = c.legs[leg.index()];
+                match (l.watching, l.in_contact) {
+                    (true, true) => "CONTACT",
+                    (true, false) => "feeling",
+                    _ => "",
+                }
+            });
+            let elevation = self
+                .gait
+                .map_or(0.0, |(_, g)| g.leg_elevation_m[leg.index()]);
+            let _ = writeln!(
+                out,
+                "{leg:<4} {phase:<10} {error:<16} {:<10} {contact:<8} {:+.3} m",
+                threshold.map_or("-".to_string(), |t| format!("{t:.2}")),
+                elevation
+            );
+        }
+        if let Some(t) = &self.target {
+            let [a, b, _] = t.plane_abc;
+            let _ = writeln!(
+                out,
+                "\nmeasured: foothold plane slope {:+.1} deg along x, {:+.1} deg along y (body levelled to it)",
+                f64::from(a).atan().to_degrees(),
+                f64::from(b).atan().to_degrees()
+            );
+        }
+        if let Some((at, t)) = &self.truth {
+            let [x, y, z, w] = t.body_orientation_xyzw;
+            let (roll, pitch, yaw) =
+                UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)).euler_angles();
+            let _ = writeln!(
+                out,
+                "true (sim{}): body at ({:.3}, {:.3}, {:.3}) m, roll {:+.1} pitch {:+.1} yaw {:+.1} deg, feet down {}, body contact {}",
+                if alive(Some(*at)) { "" } else { ", stale" },
+                t.body_position_m[0],
+                t.body_position_m[1],
+                t.body_position_m[2],
+                roll.to_degrees(),
+                pitch.to_degrees(),
+                yaw.to_degrees(),
+                t.foot_contact.iter().filter(|&&c| c).count(),
+                t.body_contact
+            );
+        }
+        out
+    }
+}
