@@ -30,9 +30,8 @@ fn load(file: &Path) -> Result<Recording, String> {
         let topic = message
             .channel
             .topic
-            .splitn(2, '/')
-            .nth(1)
-            .unwrap_or("")
+            .split_once('/')
+            .map_or("", |(_, tail)| tail)
             .to_string();
         samples.push((topic, value));
     }
