@@ -4,35 +4,11 @@
 
 mod common;
 
-use common::{ChildGuard, unique_namespace};
-use std::time::Duration;
-
 const ROUGH: &str = "name = \"restart-rough\"\ngoal_x_m = 0.25\ntime_limit_s = 90\nfriction = 0.8\n\
                      [heightfield]\norigin_m = [-0.5, -0.6]\nsize_m = [1.4, 1.2]\ncell_m = 0.05\namplitude_m = 0.015\nseed = 5\n";
 
 fn trial(extra: &[&str]) -> serde_json::Value {
-    let dir = std::env::temp_dir().join(unique_namespace("restart"));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("course.toml");
-    std::fs::write(&file, ROUGH).unwrap();
-    let mut args = vec![
-        "run",
-        "--scenario",
-        file.to_str().unwrap(),
-        "--gait",
-        "adaptive",
-        "--log-dir",
-        dir.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let mut run = ChildGuard::spawn("hexapod-trial", &args, &unique_namespace("unused"));
-    let code = run.wait_exit(Duration::from_secs(600));
-    let mut out = String::new();
-    std::io::Read::read_to_string(run.child.stdout.as_mut().unwrap(), &mut out).unwrap();
-    assert_eq!(code, Some(0), "trial did not run: {out}");
-    let gait_log = std::fs::read_to_string(dir.join("gait.log")).unwrap_or_default();
-    let report: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
-    std::fs::remove_dir_all(&dir).unwrap();
+    let (report, gait_log) = common::run_trial(ROUGH, "adaptive", extra);
     assert_eq!(report["success"], true, "{report}\n{gait_log}");
     report
 }

@@ -4,37 +4,12 @@
 
 mod common;
 
-use common::{ChildGuard, unique_namespace};
-use std::time::Duration;
-
 fn trial(scenario_toml: &str, gait: &str) -> serde_json::Value {
     trial_with(scenario_toml, gait, &[])
 }
 
 fn trial_with(scenario_toml: &str, gait: &str, extra: &[&str]) -> serde_json::Value {
-    let dir = std::env::temp_dir().join(unique_namespace("walk"));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("course.toml");
-    std::fs::write(&file, scenario_toml).unwrap();
-    let mut args = vec![
-        "run",
-        "--scenario",
-        file.to_str().unwrap(),
-        "--gait",
-        gait,
-        "--log-dir",
-        dir.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let mut run = ChildGuard::spawn("hexapod-trial", &args, &unique_namespace("unused"));
-    let code = run.wait_exit(Duration::from_secs(600));
-    let mut out = String::new();
-    std::io::Read::read_to_string(run.child.stdout.as_mut().unwrap(), &mut out).unwrap();
-    assert_eq!(code, Some(0), "trial did not run: {out}");
-    let report: serde_json::Value =
-        serde_json::from_str(out.lines().last().expect("a report line")).unwrap();
-    std::fs::remove_dir_all(&dir).unwrap();
-    report
+    common::run_trial(scenario_toml, gait, extra).0
 }
 
 fn assert_walked_safely(report: &serde_json::Value) {

@@ -81,12 +81,16 @@ impl Ipc {
         ServiceName::new(name).map_err(|e| err(format!("service name {name}"), e))
     }
 
-    pub fn publisher<T: Debug + ZeroCopySend + 'static>(
+    /// The pub-sub service `name`, opened (or created) with the system's
+    /// one set of settings.
+    fn pubsub_service<T: Debug + ZeroCopySend + 'static>(
         &self,
         name: &str,
-    ) -> Result<Publisher<IpcService, T, ()>, IpcError> {
-        let service = self
-            .node
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<IpcService, T, ()>,
+        IpcError,
+    > {
+        self.node
             .service_builder(&Self::service_name(name)?)
             .publish_subscribe::<T>()
             .history_size(HISTORY_SIZE)
@@ -95,8 +99,14 @@ impl Ipc {
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
-            .map_err(|e| err(format!("opening service {name}"), e))?;
-        service
+            .map_err(|e| err(format!("opening service {name}"), e))
+    }
+
+    pub fn publisher<T: Debug + ZeroCopySend + 'static>(
+        &self,
+        name: &str,
+    ) -> Result<Publisher<IpcService, T, ()>, IpcError> {
+        self.pubsub_service::<T>(name)?
             .publisher_builder()
             .create()
             .map_err(|e| err(format!("publisher on {name}"), e))
@@ -106,18 +116,7 @@ impl Ipc {
         &self,
         name: &str,
     ) -> Result<Subscriber<IpcService, T, ()>, IpcError> {
-        let service = self
-            .node
-            .service_builder(&Self::service_name(name)?)
-            .publish_subscribe::<T>()
-            .history_size(HISTORY_SIZE)
-            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .max_publishers(MAX_PUBLISHERS)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
-            .open_or_create()
-            .map_err(|e| err(format!("opening service {name}"), e))?;
-        service
+        self.pubsub_service::<T>(name)?
             .subscriber_builder()
             .create()
             .map_err(|e| err(format!("subscriber on {name}"), e))

@@ -97,3 +97,32 @@ impl Drop for ChildGuard {
         }
     }
 }
+
+/// Runs `hexapod-trial run` on a scenario given as TOML text, with extra
+/// arguments; returns its JSON report and the gait planner's log.
+pub fn run_trial(scenario_toml: &str, gait: &str, extra: &[&str]) -> (serde_json::Value, String) {
+    let dir = std::env::temp_dir().join(unique_namespace("trial"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("course.toml");
+    std::fs::write(&file, scenario_toml).unwrap();
+    let mut args = vec![
+        "run",
+        "--scenario",
+        file.to_str().unwrap(),
+        "--gait",
+        gait,
+        "--log-dir",
+        dir.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let mut run = ChildGuard::spawn("hexapod-trial", &args, &unique_namespace("unused"));
+    let code = run.wait_exit(Duration::from_secs(600));
+    let mut out = String::new();
+    std::io::Read::read_to_string(run.child.stdout.as_mut().unwrap(), &mut out).unwrap();
+    assert_eq!(code, Some(0), "trial did not run: {out}");
+    let report: serde_json::Value =
+        serde_json::from_str(out.lines().last().expect("a report line")).unwrap();
+    let gait_log = std::fs::read_to_string(dir.join("gait.log")).unwrap_or_default();
+    std::fs::remove_dir_all(&dir).unwrap();
+    (report, gait_log)
+}

@@ -772,22 +772,9 @@ mod tests {
                     .iter()
                     .map(|p| Vector3::new(p[0].into(), p[1].into(), p[2].into()))
                     .collect();
-                let l = hexapod_shared::levelling::level(&feet, 0.1).unwrap();
-                BodyTarget {
-                    request_id: r.request_id,
-                    plane_abc: [0.0; 3],
-                    rotation: std::array::from_fn(|i| {
-                        std::array::from_fn(|j| l.rotation[(i, j)] as f32)
-                    }),
-                    translation_m: [
-                        l.translation.x as f32,
-                        l.translation.y as f32,
-                        l.translation.z as f32,
-                    ],
-                    feet_body_m: std::array::from_fn(|i| {
-                        [l.feet[i].x as f32, l.feet[i].y as f32, l.feet[i].z as f32]
-                    }),
-                }
+                hexapod_shared::levelling::level(&feet, 0.1)
+                    .unwrap()
+                    .to_body_target(r.request_id)
             });
             let out = planner.tick(
                 &state_with(tick, &stance),

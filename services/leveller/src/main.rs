@@ -33,20 +33,7 @@ fn answer(request: &LevelRequest) -> Option<BodyTarget> {
         return None;
     }
     let l = levelling::level(&feet, f64::from(request.body_height_m))?;
-    let r = l.rotation;
-    Some(BodyTarget {
-        request_id: request.request_id,
-        plane_abc: [l.plane.a as f32, l.plane.b as f32, l.plane.c as f32],
-        rotation: std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)] as f32)),
-        translation_m: [
-            l.translation.x as f32,
-            l.translation.y as f32,
-            l.translation.z as f32,
-        ],
-        feet_body_m: std::array::from_fn(|i| {
-            [l.feet[i].x as f32, l.feet[i].y as f32, l.feet[i].z as f32]
-        }),
-    })
+    Some(l.to_body_target(request.request_id))
 }
 
 fn run() -> Result<(), String> {

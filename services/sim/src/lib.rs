@@ -2,6 +2,7 @@
 //! are driven like AX-12A servos, offered to the controller through the same
 //! iceoryx2 services as the real bus master.
 
+pub mod clock;
 pub mod pty_server;
 pub mod readout;
 pub mod robot_body;

@@ -183,28 +183,11 @@ pub fn serve(
                         pending = Some(*c);
                     }
                 }
-                precise_sleep_until(next_deadline);
+                crate::clock::precise_sleep_until(next_deadline);
             }
             next_deadline += Duration::from_secs_f64(TICK_S);
         }
         stats.report(tick, cycle)?;
-    }
-}
-
-/// Sleeps until `due`, spinning the last 200 us (a plain sleep overshoots
-/// by up to a scheduler tick).
-fn precise_sleep_until(due: Instant) {
-    loop {
-        let now = Instant::now();
-        if now >= due {
-            return;
-        }
-        let left = due - now;
-        if left > Duration::from_micros(300) {
-            std::thread::sleep(left - Duration::from_micros(200));
-        } else {
-            std::hint::spin_loop();
-        }
     }
 }
 

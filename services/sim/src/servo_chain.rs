@@ -185,26 +185,9 @@ fn run_chain(
             };
             let due = received_at
                 + Duration::from_secs_f64(servo_timing.reply_delay_s(request_len, bytes.len()));
-            sleep_until(due);
+            crate::clock::precise_sleep_until(due);
             let _ = port.write_all(&bytes);
             let _ = port.flush();
-        }
-    }
-}
-
-/// Sleeps to within ~50 us of `due` (a plain sleep overshoots by up to a
-/// scheduler tick, which would distort sub-millisecond bus timing).
-fn sleep_until(due: Instant) {
-    loop {
-        let now = Instant::now();
-        if now >= due {
-            return;
-        }
-        let left = due - now;
-        if left > Duration::from_micros(300) {
-            std::thread::sleep(left - Duration::from_micros(200));
-        } else {
-            std::hint::spin_loop();
         }
     }
 }

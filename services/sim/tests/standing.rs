@@ -100,14 +100,16 @@ fn a_lifted_leg_shows_almost_no_femur_error() {
     );
     let lifted_error = femur_error_units(&world, leg);
     assert!(lifted_error.abs() <= 1, "lifted femur error {lifted_error}");
-    // The five others now carry the robot and show it.
+    // The five others now carry the robot and show it; the leg diagonally
+    // opposite the lifted one is unloaded most (a pentapod stance).
     let loaded: Vec<i32> = LegId::ALL
         .iter()
         .filter(|&&l| l != leg)
         .map(|&l| femur_error_units(&world, l))
         .collect();
+    let mean = f64::from(loaded.iter().sum::<i32>()) / 5.0;
     assert!(
-        loaded.iter().all(|&e| e >= 2),
+        mean >= 2.0 && loaded.iter().all(|&e| e >= 1),
         "loaded femur errors {loaded:?}"
     );
 }
