@@ -38,6 +38,9 @@ struct Args {
 
 #[derive(Debug, Subcommand)]
 enum Cmd {
+    /// One line per service heard within a second: name, last tick, pid,
+    /// uptime, late ticks (the supervisor's `status` uses it).
+    Status,
     /// Draw figures (PNG) from a recording.
     Plot {
         file: PathBuf,
@@ -73,6 +76,7 @@ fn main() -> ExitCode {
             out,
             scenario,
         }) => plot::plot(file, out, scenario.as_deref()),
+        Some(Cmd::Status) => status(),
         None => live(&args),
     };
     match result {
@@ -82,6 +86,37 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+fn status() -> Result<(), String> {
+    let ipc = Ipc::open("monitor-status", ServiceNames::from_env()?).map_err(|e| e.to_string())?;
+    let subscribers: Vec<_> = PROCESSES
+        .iter()
+        .map(|p| {
+            ipc.subscriber::<ServiceStats>(&ipc.names.stats(p))
+                .map(|s| (*p, s))
+        })
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    let mut latest: Vec<Option<ServiceStats>> = vec![None; PROCESSES.len()];
+    let deadline = Instant::now() + Duration::from_secs(1);
+    while Instant::now() < deadline {
+        for (slot, (_, s)) in latest.iter_mut().zip(&subscribers) {
+            if let Some(stats) = ipc::latest(s).map_err(|e| e.to_string())? {
+                *slot = Some(stats);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for (name, stats) in PROCESSES.iter().zip(latest) {
+        if let Some(s) = stats {
+            println!(
+                "{name} {} {} {:.0} {}",
+                s.tick, s.pid, s.uptime_s, s.late_ticks
+            );
+        }
+    }
+    Ok(())
 }
 
 fn live(args: &Args) -> Result<(), String> {

@@ -267,6 +267,8 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool) -> Result<TrialReport, String>
     let mut kills = args.kill.clone();
     kills.sort_by(|a, b| a.1.total_cmp(&b.1));
     let mut jumps = judge::GoalJumps::default();
+    let mut crashes: std::collections::HashMap<&'static str, Vec<Instant>> =
+        std::collections::HashMap::new();
     let mut last_progress = Instant::now();
     let verdict = loop {
         if shutdown.load(Ordering::Relaxed) {
@@ -315,11 +317,37 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool) -> Result<TrialReport, String>
         if last_progress.elapsed() > STALL_TIMEOUT {
             break Ok(judge.stalled());
         }
-        if let Some(dead) = services
-            .iter_mut()
-            .find_map(|s| matches!(s.child.try_wait(), Ok(Some(_))).then_some(s.name))
-        {
-            break Ok(judge.failed(&format!("{dead} exited")));
+        // The supervisor's policy: a service that dies is restarted, and
+        // given up on after 5 crashes within 60 s.
+        let mut gave_up = None;
+        for service in services.iter_mut() {
+            if let Ok(Some(status)) = service.child.try_wait() {
+                let now = Instant::now();
+                let history = crashes.entry(service.name).or_default();
+                history.retain(|t| now.duration_since(*t) < Duration::from_secs(60));
+                history.push(now);
+                if history.len() >= 5 {
+                    gave_up = Some(format!(
+                        "{} crashed {} times within 60 s ({status})",
+                        service.name,
+                        history.len()
+                    ));
+                    break;
+                }
+                eprintln!(
+                    "hexapod-trial: {} exited ({status}); restarting it",
+                    service.name
+                );
+                std::thread::sleep(Duration::from_millis(250 << history.len().min(5)));
+                service.kill_and_restart()?;
+                if service.name == "gait" {
+                    jumps.expect_resume();
+                }
+                last_progress = Instant::now();
+            }
+        }
+        if let Some(why) = gave_up {
+            break Ok(judge.failed(&why));
         }
     };
     let wall_time_s = started.elapsed().as_secs_f64();
