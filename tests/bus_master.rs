@@ -181,7 +181,18 @@ fn drives_the_simulated_robot_through_faults_and_stops_cleanly() {
             .take(30)
             .all(|s| s.servos[15].last_read_tick < s.tick - 30 || !s.servos[15].fresh)
     );
-    assert!(!last.servos[1].unresponsive);
+    // The others went on: LF femur, first in every read list, was read in
+    // most of the last 30 ticks despite a third of the replies being lost.
+    let femur_reads = seen
+        .iter()
+        .rev()
+        .take(30)
+        .filter(|s| s.servos[1].fresh)
+        .count();
+    assert!(
+        femur_reads >= 20,
+        "LF femur read in only {femur_reads} of the last 30 ticks"
+    );
 
     master.signal("INT");
     assert_eq!(master.wait_exit(Duration::from_secs(10)), Some(0));

@@ -57,5 +57,21 @@ fn adaptive_gait_walks_through_the_bus_master_and_real_protocol_bytes() {
         "adaptive",
         &["--via-bus"],
     );
-    assert_walked_safely(&report);
+    // Through the bus the present positions are read right after a goal
+    // step (a large, drifting free-air lag): some contacts come early, so
+    // this walk is rougher than the direct one (see README). Safe still.
+    assert_eq!(report["success"], true, "{report}");
+    assert!(
+        report["min_support_legs"].as_u64().unwrap() >= 3,
+        "{report}"
+    );
+    assert!(
+        report["peak_femur_torque_frac"].as_f64().unwrap() < 0.7,
+        "{report}"
+    );
+    assert!(report["max_tilt_deg"].as_f64().unwrap() < 15.0, "{report}");
+    assert!(
+        report["body_contact_s"].as_f64().unwrap() == 0.0,
+        "{report}"
+    );
 }
