@@ -11,13 +11,15 @@
 //! down lags its goal by a steady amount that depends on the speed, the leg's
 //! inertia and gravity (a spring-damper model predicts b/k of the goal's
 //! speed; the simulated leg lags less, gravity helping it down). So the
-//! detector ignores the first readings of each down phase and then measures
-//! the free-air error itself: contact is declared when the error exceeds the
-//! lowest error seen so far in this down phase (never less than 0) by more
-//! than the threshold. Whatever the lag is, it is in that baseline (with the
-//! real bus the present position is read right after a goal step, and the
-//! free-air lag reaches 8 to 18 units). A hard ceiling on the raw error, the
-//! compliance slope (full torque), stops a leg whatever the baseline.
+//! detector ignores the first readings of each down phase and then learns the
+//! free-air error of this descent from its own readings: a lag proportional to
+//! the goal's step per tick plus an offset (`expected_free_error`). Contact is
+//! declared when the error exceeds that expectation by more than the
+//! threshold. With the real bus the present position is read right after a
+//! goal step and the free-air lag reaches 8 to 18 units, growing and
+//! shrinking with the step as the leg's geometry changes; a fixed baseline
+//! (the lowest error seen) fired early there. A hard ceiling on the raw
+//! error, the compliance slope (full torque), stops a leg whatever the model.
 
 use hexapod_shared::ax12;
 use hexapod_shared::kinematics::JointKind;
@@ -36,7 +38,7 @@ pub struct DetectorConfig {
     pub threshold_factor: f64,
     /// Fresh femur readings per leg that make a calibration.
     pub calibration_samples: u32,
-    /// Readings of a down phase ignored before detection starts.
+    /// Readings of a down phase ignored (the jerk of the phase change).
     pub ignored_readings: u32,
     /// Contact whatever the baseline once the raw error passes this fraction
     /// of the compliance slope, i.e. of full torque (servo safety).
@@ -54,7 +56,7 @@ impl Default for DetectorConfig {
     }
 }
 
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 struct LegTrack {
     watching: bool,
     in_contact: bool,
@@ -63,8 +65,36 @@ struct LegTrack {
     error_units: f32,
     error_fresh: bool,
     foot_body_m: [f32; 3],
-    /// Lowest error of this down phase after the ignored readings.
-    baseline_units: Option<f64>,
+    /// Goal of the previous tick (for the goal's step per tick).
+    previous_goal_units: Option<u16>,
+    /// Free-air readings of this down phase after the ignored ones:
+    /// (error, goal step since the previous tick), both in units.
+    free_air: Vec<(f64, f64)>,
+}
+
+/// The error a leg moving in free air shows now, from this down phase's
+/// earlier free-air readings: a lag proportional to the goal's step per tick
+/// (coefficient: the median ratio of the readings with a step of at least one
+/// unit) plus the lowest remaining offset, never below 0. Without moving
+/// readings it is the lowest error seen, never below 0.
+fn expected_free_error(free_air: &[(f64, f64)], goal_step_units: f64) -> f64 {
+    let mut ratios: Vec<f64> = free_air
+        .iter()
+        .filter(|(_, step)| step.abs() >= 1.0)
+        .map(|(e, step)| e / step)
+        .collect();
+    ratios.sort_by(f64::total_cmp);
+    let lag_per_step = ratios.get(ratios.len() / 2).copied().unwrap_or(0.0);
+    let offset = free_air
+        .iter()
+        .map(|(e, step)| e - lag_per_step * step)
+        .fold(f64::INFINITY, f64::min);
+    let offset = if offset.is_finite() {
+        offset.max(0.0)
+    } else {
+        0.0
+    };
+    offset + lag_per_step * goal_step_units
 }
 
 pub struct Detector {
@@ -88,7 +118,7 @@ impl Detector {
             calibration,
             calibration_sums: [0.0; NUM_LEGS],
             calibration_counts: [0; NUM_LEGS],
-            legs: [LegTrack::default(); NUM_LEGS],
+            legs: std::array::from_fn(|_| LegTrack::default()),
         }
     }
 
@@ -183,11 +213,16 @@ impl Detector {
             *t = LegTrack {
                 watching: true,
                 contact_tick: NEVER,
+                previous_goal_units: t.previous_goal_units,
                 ..LegTrack::default()
             };
         } else if !down {
             t.watching = false;
         }
+        let goal_step = t
+            .previous_goal_units
+            .map_or(0.0, |g| f64::from(femur.goal_units) - f64::from(g));
+        t.previous_goal_units = Some(femur.goal_units);
         t.error_fresh = femur.fresh;
         if !femur.fresh {
             return;
@@ -204,19 +239,23 @@ impl Detector {
         let Some(threshold) = threshold else {
             return;
         };
-        let baseline = t.baseline_units.unwrap_or(error).max(0.0);
+        let expected = if t.free_air.is_empty() {
+            error.max(0.0)
+        } else {
+            expected_free_error(&t.free_air, goal_step)
+        };
         if std::env::var_os("HEXAPOD_DEBUG").is_some() {
             eprintln!(
-                "tick {} {leg}: goal {} present {} baseline {baseline}",
+                "tick {} {leg}: goal {} present {} step {goal_step} expected {expected:.2}",
                 state.tick, femur.goal_units, femur.present_units
             );
         }
-        if error - baseline > threshold || error > ceiling {
+        if error - expected > threshold || error > ceiling {
             t.in_contact = true;
             t.contact_tick = state.tick;
             t.foot_body_m = foot;
         } else {
-            t.baseline_units = Some(t.baseline_units.map_or(error, |b| b.min(error)));
+            t.free_air.push((error, goal_step));
         }
     }
 
@@ -321,7 +360,7 @@ mod tests {
         let idle = (512, 512, false);
         let mut femurs = [idle; NUM_LEGS];
         // Goal held still (no lag): two ignored readings, then the error
-        // rises from 0 to 3 units, past e_thr = 2.5.
+        // rises from 0 to 3 units, past e_thr = 2.5 above the lowest.
         for (tick, error) in [(1u64, 4u16), (2, 1), (3, 0), (4, 1), (5, 2), (6, 3)] {
             femurs[LegId::RM.index()] = (600, 600 - error, true);
             let (c, _) = d.update(&state(tick, femurs), Some(&g));
@@ -359,9 +398,10 @@ mod tests {
                 "lag taken for contact at tick {tick}"
             );
         }
-        // The foot meets the ground: the error climbs above the 3-unit
-        // baseline by more than e_thr (2.5).
-        femurs[LegId::LF.index()] = (460, 454, true);
+        // The foot meets the ground: the error climbs above the lag the
+        // free-air readings predict for this step (2/3 x 6 = 4 units) by
+        // more than e_thr (2.5).
+        femurs[LegId::LF.index()] = (454, 447, true);
         let (c, _) = d.update(&state(9, femurs), Some(&g));
         assert!(c.legs[0].in_contact);
     }
@@ -377,6 +417,27 @@ mod tests {
             femurs[LegId::LF.index()] = (500, 500 - error, true);
             let (c, _) = d.update(&state(tick, femurs), Some(&g));
             assert_eq!(c.legs[0].in_contact, tick == 4, "tick {tick}");
+        }
+    }
+
+    #[test]
+    fn a_lag_growing_with_the_goal_step_is_not_a_contact() {
+        // Through the bus: present read right after each goal step, the lag
+        // 1.25 x the step, the step growing from 6 to 10 units a tick.
+        let mut d = calibrated();
+        let g = gait(2, Some(LegId::RR));
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let mut goal = 300u16;
+        for tick in 1..12u64 {
+            let step = (5 + tick / 2).min(10) as u16;
+            goal += step;
+            let lag = (f64::from(step) * 1.25).round() as u16;
+            femurs[LegId::RR.index()] = (goal, goal - lag, true);
+            let (c, _) = d.update(&state(tick, femurs), Some(&g));
+            assert!(
+                !c.legs[LegId::RR.index()].in_contact,
+                "growing lag taken for contact at tick {tick}"
+            );
         }
     }
 

@@ -6,7 +6,7 @@
 
 use crate::server::sim_truth;
 use crate::servo_chain::{self, Chain, Faults};
-use crate::world::World;
+use crate::world::{TickInProgress, World};
 use hexapod_shared::TICK_S;
 use hexapod_shared::ax12;
 use hexapod_shared::bus_timing::BusTiming;
@@ -14,6 +14,7 @@ use hexapod_shared::control_table as reg;
 use hexapod_shared::ipc::{self, Ipc, IpcError};
 use hexapod_shared::legs::NUM_JOINTS;
 use hexapod_shared::messages::SimTruth;
+use hexapod_shared::robot::RobotModel;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -44,30 +45,38 @@ pub fn serve_pty(
         .publisher::<SimTruth>(&ipc.names.sim_truth())
         .map_err(|e: IpcError| e.to_string())?;
     let mut tick = 0u64;
+    // A real servo's present position changes continuously: the physics
+    // runs step by step on the wall clock (3 ms a step) and the registers
+    // follow every step, so a read sees the servo as it is at that moment.
+    let substeps = world.settings().substeps;
+    let step_wall = Duration::from_secs_f64(TICK_S / substeps as f64);
     let mut next = Instant::now();
     while !shutdown.load(Ordering::Relaxed) && max_ticks.is_none_or(|m| tick < m) {
-        apply_registers(world, &chain);
-        let truth = world.step_tick();
+        let mut in_progress = TickInProgress::default();
+        for _ in 0..substeps {
+            apply_registers(world, &robot, &chain);
+            world.step_physics(&mut in_progress);
+            {
+                let mut c = chain.lock().map_err(|_| "chain lock poisoned")?;
+                update_registers(world, &mut c, &in_progress);
+            }
+            next += step_wall;
+            let now = Instant::now();
+            if next > now {
+                std::thread::sleep(next - now);
+            } else {
+                next = now;
+            }
+        }
+        let truth = world.finish_tick(in_progress);
         tick += 1;
-        {
-            let mut c = chain.lock().map_err(|_| "chain lock poisoned")?;
-            update_registers(world, &mut c, &truth.load_raw);
-        }
         ipc::publish(&truth_pub, sim_truth(world, tick, &truth)).map_err(|e| e.to_string())?;
-        next += Duration::from_secs_f64(TICK_S);
-        let now = Instant::now();
-        if next > now {
-            std::thread::sleep(next - now);
-        } else {
-            next = now;
-        }
     }
     Ok(tick)
 }
 
 /// Goals and torque enable from the servos' registers into the physics.
-fn apply_registers(world: &mut World, chain: &Mutex<Chain>) {
-    let robot = world.robot().clone();
+fn apply_registers(world: &mut World, robot: &RobotModel, chain: &Mutex<Chain>) {
     let mut c = chain.lock().expect("chain lock");
     for j in 0..NUM_JOINTS {
         if let Some(servo) = c.servo_mut(robot.servo_id(j)) {
@@ -80,9 +89,10 @@ fn apply_registers(world: &mut World, chain: &Mutex<Chain>) {
 }
 
 /// Present position, load and moving flag from the physics into the registers.
-fn update_registers(world: &World, chain: &mut Chain, load_raw: &[u16; NUM_JOINTS]) {
+fn update_registers(world: &World, chain: &mut Chain, tick: &TickInProgress) {
     let robot = world.robot();
-    for (j, &load) in load_raw.iter().enumerate() {
+    for j in 0..NUM_JOINTS {
+        let load = world.load_raw(tick, j);
         let present = ax12::rad_to_units(world.joint_angle_rad(j));
         if let Some(servo) = chain.servo_mut(robot.servo_id(j)) {
             servo.set(reg::PRESENT_POSITION, robot.joint_to_raw_units(j, present));

@@ -46,6 +46,28 @@ pub struct TickTruth {
     pub shin_contact: bool,
 }
 
+/// Sums over the physics steps of a tick being simulated.
+#[derive(Debug, Clone)]
+pub struct TickInProgress {
+    steps: usize,
+    force_sum: [[f64; 3]; NUM_LEGS],
+    torque_sum: [f64; NUM_JOINTS],
+    settings: [MotorSetting; NUM_JOINTS],
+    truth: TickTruth,
+}
+
+impl Default for TickInProgress {
+    fn default() -> Self {
+        Self {
+            steps: 0,
+            force_sum: [[0.0; 3]; NUM_LEGS],
+            torque_sum: [0.0; NUM_JOINTS],
+            settings: [MotorSetting::Off; NUM_JOINTS],
+            truth: TickTruth::default(),
+        }
+    }
+}
+
 pub struct World {
     physics: PhysicsWorld,
     robot: RobotModel,
@@ -293,48 +315,62 @@ impl World {
 
     /// Advances one 33 ms tick with the current goals.
     pub fn step_tick(&mut self) -> TickTruth {
-        let n = self.settings.substeps;
-        let dt = f64::from(self.physics.integration_parameters.dt);
-        let mut force_sum = [[0.0f64; 3]; NUM_LEGS];
-        let mut torque_sum = [0.0f64; NUM_JOINTS];
-        let mut truth = TickTruth::default();
-        let mut settings = [MotorSetting::Off; NUM_JOINTS];
-        for _ in 0..n {
-            self.apply_drives(&mut settings);
-            self.physics.step();
-            self.steps += 1;
-            for (j, setting) in settings.iter().enumerate() {
-                let angle = self.joint_angle_rad(j);
-                let velocity = self.joint_velocity_rad_s(j);
-                torque_sum[j] +=
-                    servo_drive::output_torque_nm(&self.robot.servo, setting, angle, velocity);
-            }
-            for (leg, sum) in force_sum.iter_mut().enumerate() {
-                let (impulse, touching) = self.contact_impulse(self.handles.feet[leg]);
-                for (total, part) in sum.iter_mut().zip(impulse) {
-                    *total += part;
-                }
-                truth.foot_contact[leg] |= touching;
-            }
-            truth.body_contact |= self.contact_impulse(self.handles.body_collider).1;
-            truth.shin_contact |= self
-                .handles
-                .shins
-                .iter()
-                .any(|&c| self.contact_impulse(c).1);
+        let mut tick = TickInProgress::default();
+        for _ in 0..self.settings.substeps {
+            self.step_physics(&mut tick);
         }
+        self.finish_tick(tick)
+    }
+
+    /// One physics step of a tick in progress (for callers that interleave
+    /// the steps with wall time, like the virtual servo chain).
+    pub fn step_physics(&mut self, tick: &mut TickInProgress) {
+        self.apply_drives(&mut tick.settings);
+        self.physics.step();
+        self.steps += 1;
+        tick.steps += 1;
+        for (j, setting) in tick.settings.iter().enumerate() {
+            let angle = self.joint_angle_rad(j);
+            let velocity = self.joint_velocity_rad_s(j);
+            tick.torque_sum[j] +=
+                servo_drive::output_torque_nm(&self.robot.servo, setting, angle, velocity);
+        }
+        for (leg, sum) in tick.force_sum.iter_mut().enumerate() {
+            let (impulse, touching) = self.contact_impulse(self.handles.feet[leg]);
+            for (total, part) in sum.iter_mut().zip(impulse) {
+                *total += part;
+            }
+            tick.truth.foot_contact[leg] |= touching;
+        }
+        tick.truth.body_contact |= self.contact_impulse(self.handles.body_collider).1;
+        tick.truth.shin_contact |= self
+            .handles
+            .shins
+            .iter()
+            .any(|&c| self.contact_impulse(c).1);
+    }
+
+    /// Present Load register of a joint as the drive stands now.
+    pub fn load_raw(&self, tick: &TickInProgress, joint: usize) -> u16 {
+        servo_drive::present_load_raw(
+            &self.robot.servo,
+            &tick.settings[joint],
+            self.joint_angle_rad(joint),
+        )
+    }
+
+    /// Ends a tick: averages over its steps, the clock advances 33 ms.
+    pub fn finish_tick(&mut self, tick: TickInProgress) -> TickTruth {
+        let dt = f64::from(self.physics.integration_parameters.dt);
+        let steps = tick.steps.max(1) as f64;
+        let mut truth = tick.truth;
         self.time_s += TICK_S;
-        let tick_s = dt * n as f64;
-        for (force, sum) in truth.foot_force_n.iter_mut().zip(force_sum) {
-            *force = sum.map(|f| (f / tick_s) as f32);
+        for (force, sum) in truth.foot_force_n.iter_mut().zip(tick.force_sum) {
+            *force = sum.map(|f| (f / (dt * steps)) as f32);
         }
         for j in 0..NUM_JOINTS {
-            truth.servo_torque_nm[j] = (torque_sum[j] / n as f64) as f32;
-            truth.load_raw[j] = servo_drive::present_load_raw(
-                &self.robot.servo,
-                &settings[j],
-                self.joint_angle_rad(j),
-            );
+            truth.servo_torque_nm[j] = (tick.torque_sum[j] / steps) as f32;
+            truth.load_raw[j] = self.load_raw(&tick, j);
         }
         truth
     }
