@@ -89,6 +89,21 @@ fn a_missing_device_is_named() {
 }
 
 #[test]
+fn a_busy_port_is_named() {
+    let ns = unique_namespace("busy");
+    let (_sim, link) = chain(&ns, &[]);
+    let _first = bus(&ns, &link, &[]);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut second = bus(&ns, &link, &[]);
+    assert_eq!(second.wait_exit(Duration::from_secs(20)), Some(2));
+    let err = stderr_of(&mut second);
+    assert!(
+        err.contains(link.to_str().unwrap()) && err.contains("busy"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_missing_servo_stops_start_up_with_its_name() {
     let ns = unique_namespace("missing");
     let (_sim, link) = chain(&ns, &["--fault-missing", "12"]);

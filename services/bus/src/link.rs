@@ -47,6 +47,14 @@ pub fn open(device: &str, baud: u32) -> Result<Link, String> {
         .timeout(Duration::from_millis(1))
         .open_native()
         .map_err(|e| match e.kind() {
+            // serialport reports a port another process holds (TIOCEXCL) as
+            // NoDevice; its description tells them apart.
+            _ if e.description.contains("exclusive lock")
+                || e.description.contains("busy")
+                || e.description.contains("Resource busy") =>
+            {
+                format!("serial device {device} is busy: another program has it open")
+            }
             serialport::ErrorKind::NoDevice => format!(
                 "serial device {device} does not exist or is not connected: {}",
                 e.description
@@ -56,9 +64,6 @@ pub fn open(device: &str, baud: u32) -> Result<Link, String> {
             }
             serialport::ErrorKind::Io(std::io::ErrorKind::PermissionDenied) => {
                 format!("no permission to open {device} (add yourself to the dialout group)")
-            }
-            _ if e.description.contains("busy") || e.description.contains("Resource busy") => {
-                format!("serial device {device} is busy: another program has it open")
             }
             _ => format!("cannot open serial device {device}: {}", e.description),
         })?;
