@@ -89,6 +89,8 @@ pub struct JointCommand {
     pub read_count: u8,
     /// Bit i set: torque of joint i off (the servo goes limp).
     pub relax_mask: u32,
+    /// Process that sent it (a restarted planner shows as a new one).
+    pub sender_pid: u32,
 }
 
 impl JointCommand {
@@ -108,6 +110,7 @@ impl JointCommand {
             read_list,
             read_count: count as u8,
             relax_mask: 0,
+            sender_pid: std::process::id(),
         }
     }
 }

@@ -189,7 +189,18 @@ impl Planner {
                 // Goals are in force: another gait planner was driving the
                 // robot (this one was restarted). Pick up where it is.
                 self.resume(state, calibration.is_some());
-                return self.tick(state, contact, calibration, target);
+                // The first command holds the goals in force exactly; the
+                // walk moves on from the next tick.
+                let mode = match self.stage {
+                    Stage::Calibrate { .. } => MODE_CALIBRATING,
+                    _ => MODE_WALKING,
+                };
+                let reads = if mode == MODE_CALIBRATING {
+                    self.startup_reads()
+                } else {
+                    self.swing_reads()
+                };
+                return self.output(state.tick, reads, mode, None);
             }
             Stage::StartUp { ticks: 0, .. } => {
                 // From whatever posture the servos report: never jump.
@@ -827,6 +838,44 @@ mod tests {
         );
         // The body moved forward: every foot is further back now.
         assert!(planner.feet[LegId::RM.index()].x < robot.stance_foot(LegId::RM).x - 1e-3);
+    }
+
+    #[test]
+    fn a_restarted_planner_holds_the_goals_in_force_then_goes_on() {
+        let robot = RobotModel::default();
+        // Goals in force: the stance with LM lifted 2 cm (a leg mid-swing).
+        let mut goals: [f64; NUM_JOINTS] =
+            std::array::from_fn(|j| robot.stance_angles(LegId::ALL[j / 3])[j % 3]);
+        let lifted = robot.stance_foot(LegId::LM) + Vector3::new(0.0, 0.0, 0.02);
+        let a = robot.leg_geometry(LegId::LM).inverse(&lifted).unwrap();
+        goals[3..6].copy_from_slice(&a);
+        let mut state = state_with(500, &goals);
+        state.command_tick = 499;
+        let mut planner = Planner::new(robot.clone(), GaitConfig::new(GaitKind::Adaptive));
+        let first = planner.tick(
+            &state,
+            Some(&contact(500, None)),
+            Some(&calibration()),
+            None,
+        );
+        for (j, goal) in goals.iter().enumerate() {
+            let held = ax12::units_to_rad(ax12::rad_to_units(*goal));
+            assert!(
+                (f64::from(first.goals_rad[j]) - held).abs() < 1e-5,
+                "joint {j} jumped at resume"
+            );
+        }
+        // LM was found swinging and is lowered from the next tick.
+        assert_eq!(first.gait_state.phases[LegId::LM.index()], LegPhase::Down);
+        state.tick = 501;
+        let next = planner.tick(
+            &state,
+            Some(&contact(501, None)),
+            Some(&calibration()),
+            None,
+        );
+        assert!(planner.feet[LegId::LM.index()].z < lifted.z - 1e-3);
+        assert_eq!(next.gait_state.phases[LegId::LM.index()], LegPhase::Down);
     }
 
     #[test]

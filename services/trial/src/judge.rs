@@ -203,34 +203,29 @@ impl Judge {
 }
 
 /// Goal continuity: how far any joint's goal moves from one command to the
-/// next, and at the first command after a gait planner restart.
+/// next, and from the last command of a gait planner to the first of the
+/// one that replaced it (told apart by the sender's pid).
 #[derive(Debug, Default)]
 pub struct GoalJumps {
-    previous: Option<[f32; hexapod_shared::legs::NUM_JOINTS]>,
-    resume_pending: bool,
+    previous: Option<([f32; hexapod_shared::legs::NUM_JOINTS], u32)>,
     pub max_jump_rad: f64,
     pub max_resume_jump_rad: f64,
 }
 
 impl GoalJumps {
-    pub fn expect_resume(&mut self) {
-        self.resume_pending = true;
-    }
-
     pub fn observe(&mut self, command: &hexapod_shared::messages::JointCommand) {
-        if let Some(previous) = self.previous {
+        if let Some((previous, pid)) = self.previous {
             let jump = previous
                 .iter()
                 .zip(command.goal_rad)
                 .map(|(a, b)| f64::from((b - a).abs()))
                 .fold(0.0, f64::max);
             self.max_jump_rad = self.max_jump_rad.max(jump);
-            if self.resume_pending {
+            if pid != command.sender_pid {
                 self.max_resume_jump_rad = self.max_resume_jump_rad.max(jump);
-                self.resume_pending = false;
             }
         }
-        self.previous = Some(command.goal_rad);
+        self.previous = Some((command.goal_rad, command.sender_pid));
     }
 }
 

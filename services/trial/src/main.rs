@@ -306,9 +306,6 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool) -> Result<TrialReport, String>
                 judge.time_s()
             );
             service.kill_and_restart()?;
-            if name == "gait" {
-                jumps.expect_resume();
-            }
             last_progress = Instant::now();
         }
         if let Some(outcome) = judge.outcome() {
@@ -340,9 +337,6 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool) -> Result<TrialReport, String>
                 );
                 std::thread::sleep(Duration::from_millis(250 << history.len().min(5)));
                 service.kill_and_restart()?;
-                if service.name == "gait" {
-                    jumps.expect_resume();
-                }
                 last_progress = Instant::now();
             }
         }
