@@ -223,9 +223,11 @@ fn run(args: &Args) -> Result<(), String> {
         }
     }
     eprintln!(
-        "hexapod-gait: stopped after {} leg cycles ({} unreachable foot targets refused)",
+        "hexapod-gait: stopped after {} leg cycles ({} unreachable foot targets refused, {} body shifts cut short, {} ticks a lowering leg held for want of a contact state)",
         planner.steps(),
-        planner.unreachable
+        planner.unreachable,
+        planner.clipped_shifts,
+        planner.blind_ticks
     );
     Ok(())
 }

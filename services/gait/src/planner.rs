@@ -124,7 +124,6 @@ pub struct Planner {
     order_pos: usize,
     steps: u64,
     next_request_id: u64,
-    calibrated: bool,
     /// IK refusals, for the log.
     pub unreachable: u64,
     /// Body shifts cut short because a foot could not follow.
@@ -151,7 +150,6 @@ impl Planner {
             order_pos: 0,
             steps: 0,
             next_request_id: 1,
-            calibrated: false,
             unreachable: 0,
             clipped_shifts: 0,
             blind_ticks: 0,
@@ -178,9 +176,6 @@ impl Planner {
         calibration: Option<&ContactCalibration>,
         target: Option<&BodyTarget>,
     ) -> Output {
-        if calibration.is_some() {
-            self.calibrated = true;
-        }
         let mut level_request = None;
         let leg = self.swing_leg();
         let cfg = self.config;
@@ -191,16 +186,7 @@ impl Planner {
                 self.resume(state, calibration.is_some());
                 // The first command holds the goals in force exactly; the
                 // walk moves on from the next tick.
-                let mode = match self.stage {
-                    Stage::Calibrate { .. } => MODE_CALIBRATING,
-                    _ => MODE_WALKING,
-                };
-                let reads = if mode == MODE_CALIBRATING {
-                    self.startup_reads()
-                } else {
-                    self.swing_reads()
-                };
-                return self.output(state.tick, reads, mode, None);
+                return self.stage_output(state.tick, None);
             }
             Stage::StartUp { ticks: 0, .. } => {
                 // From whatever posture the servos report: never jump.
@@ -407,16 +393,17 @@ impl Planner {
             }
         }
         self.solve_feet();
-        let mode = match self.stage {
-            Stage::Calibrate { .. } => MODE_CALIBRATING,
-            _ => MODE_WALKING,
-        };
-        let reads = if mode == MODE_CALIBRATING {
-            self.startup_reads()
+        self.stage_output(state.tick, level_request)
+    }
+
+    /// The output once standing: calibrating (femurs in turn) or walking
+    /// (the swing leg's reads first).
+    fn stage_output(&self, tick: u64, level_request: Option<LevelRequest>) -> Output {
+        if matches!(self.stage, Stage::Calibrate { .. }) {
+            self.output(tick, self.startup_reads(), MODE_CALIBRATING, level_request)
         } else {
-            self.swing_reads()
-        };
-        self.output(state.tick, reads, mode, level_request)
+            self.output(tick, self.swing_reads(), MODE_WALKING, level_request)
+        }
     }
 
     /// Resumes a walk from the goals in force: no stand-up, no jump. The
@@ -466,7 +453,6 @@ impl Planner {
             .iter()
             .position(|&l| l == leg)
             .unwrap_or(0);
-        self.calibrated = calibrated;
         self.stage = match (self.config.kind, calibrated, swinging) {
             (GaitKind::Adaptive, false, _) => Stage::Calibrate {
                 since_tick: state.tick,
