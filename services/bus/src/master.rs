@@ -83,6 +83,9 @@ pub struct BusMaster {
     pub tick: u64,
     command_tick: u64,
     started: Instant,
+    /// When this tick's SYNC_WRITE of goals began: reads are stamped with
+    /// their sampling moment after it.
+    goals_written_at: Instant,
 }
 
 impl BusMaster {
@@ -128,6 +131,7 @@ impl BusMaster {
             tick: 0,
             command_tick: NEVER,
             started: Instant::now(),
+            goals_written_at: Instant::now(),
         };
         master.ping_all(config.allow_missing)?;
         master.check_models()?;
@@ -397,6 +401,7 @@ impl BusMaster {
     /// false if it failed.
     fn read_servo(&mut self, joint: usize, tick: u64, timeout: Duration) -> bool {
         let id = self.robot.servo_id(joint);
+        let sampled_after_goal_us = self.sampling_moment_us(Instant::now());
         let read = Instruction::Read {
             address: reg::PRESENT_POSITION.address,
             length: READ_LENGTH,
@@ -411,6 +416,7 @@ impl BusMaster {
                 r.voltage_dv = status.params[6];
                 r.temperature_c = status.params[7];
                 r.last_read_tick = tick;
+                r.sampled_after_goal_us = sampled_after_goal_us;
                 r.fresh = true.into();
                 r.unresponsive = false.into();
                 r.status_error_bits = status.error.0;
@@ -425,6 +431,22 @@ impl BusMaster {
                 false
             }
         }
+    }
+
+    /// When a read sent at `request_sent` samples present position, in
+    /// microseconds after this tick's goal write began: the servo answers
+    /// as soon as the request's last byte is in, and the adapter's latency
+    /// timer delays only the reply on its way back, not the sampling. At
+    /// least 1, because 0 means "unknown" to the detector.
+    fn sampling_moment_us(&self, request_sent: Instant) -> u32 {
+        let request_wire_s = self
+            .timing
+            .wire_s(hexapod_dynamixel::bus_timing::READ_REQUEST_BYTES);
+        let after_goal_s = request_sent
+            .saturating_duration_since(self.goals_written_at)
+            .as_secs_f64()
+            + request_wire_s;
+        ((after_goal_s * 1e6).round() as u32).max(1)
     }
 
     /// The first goals: hold the posture just read, then torque on.
@@ -550,6 +572,7 @@ impl BusMaster {
             }
             self.read_list = c.reads().iter().map(|&j| usize::from(j)).collect();
         }
+        self.goals_written_at = Instant::now();
         if let Err(e) = self.write_goals() {
             eprintln!("hexapod-bus: SYNC_WRITE failed: {e}");
         }
@@ -761,6 +784,29 @@ mod tests {
             assert!(report.reads < NUM_JOINTS, "{report:?}");
             assert!(state.servos[16].fresh.get(), "joint 16 unread: {report:?}");
         }
+    }
+
+    #[test]
+    fn each_reading_is_stamped_with_its_time_after_the_goal_write() {
+        let rig = rig("stamp", Faults::default(), |_| {});
+        let mut master = start(&rig).unwrap();
+        let listed = [1u8, 4, 7];
+        let (state, report) = master.tick(Some(&hold(&master, &listed)), within(20));
+        assert!(report.reads >= listed.len(), "{report:?}");
+        let stamps: Vec<u32> = listed
+            .iter()
+            .map(|&j| state.servos[usize::from(j)].sampled_after_goal_us)
+            .collect();
+        // Read in list order, each after the one before; the first after
+        // at least its own request's wire time (80 us at 1 Mbps), all
+        // inside the tick's 20 ms.
+        assert!(stamps[0] >= 80, "{stamps:?}");
+        assert!(stamps.windows(2).all(|w| w[0] < w[1]), "{stamps:?}");
+        assert!(stamps.iter().all(|&us| us < 20_000), "{stamps:?}");
+        // A servo not read this tick keeps the stamp of its last read.
+        let (next, _) = master.tick(None, within(1));
+        assert!(!next.servos[1].fresh.get());
+        assert_eq!(next.servos[1].sampled_after_goal_us, stamps[0]);
     }
 
     #[test]
