@@ -5,12 +5,14 @@
 
 mod calibrate;
 mod check;
+mod command_pipeline;
 mod link;
 mod master;
 mod query;
 mod scan;
 
 use clap::{Args as ClapArgs, Parser, Subcommand, ValueEnum};
+use command_pipeline::CommandPipeline;
 use hexapod_dynamixel::bus_timing;
 use hexapod_ipc::node::{Ipc, StatsReporter, shutdown_flag};
 use hexapod_ipc::service::BoxError;
@@ -18,7 +20,7 @@ use hexapod_ipc::topics::{JOINT_COMMAND, Process, SERVO_STATE, ServiceNames};
 use hexapod_model::TICK_S;
 use hexapod_model::legs::joint_of_index;
 use hexapod_model::robot::RobotModel;
-use master::{BusMaster, MasterConfig};
+use master::{BusMaster, MasterConfig, READ_LENGTH};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
@@ -129,6 +131,11 @@ struct Args {
     /// refusal is a warning.
     #[arg(long, default_value_t = 20)]
     realtime_priority: i32,
+    /// Ticks between a state and the tick that applies its answer, 0 or 1;
+    /// by default 1 when the reads fill the tick (16 ms latency), else 0.
+    /// See `command_pipeline.rs` for why a fixed delay.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1))]
+    command_lag_ticks: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -259,13 +266,27 @@ fn run(args: &Args) -> Result<(), BoxError> {
         ipc.names.namespace()
     );
 
+    let mut pipeline = CommandPipeline::new(args.command_lag_ticks.unwrap_or_else(|| {
+        command_pipeline::lag_ticks_for(
+            master.timing(),
+            READ_LENGTH,
+            hexapod_model::legs::NUM_JOINTS,
+        )
+    }));
+    eprintln!(
+        "hexapod-bus: a tick applies the answer to the state {} tick(s) before the last one",
+        pipeline.lag_ticks()
+    );
     let mut stats = StatsReporter::of(&ipc, Process::Bus)?;
     let period = Duration::from_secs_f64(TICK_S);
     let mut next = Instant::now() + period;
     let (mut overruns, mut refused) = (0u64, 0u64);
     while !shutdown.load(Ordering::Relaxed) {
         let cycle_start = Instant::now();
-        let command = commands.latest()?;
+        while let Some(c) = commands.next()? {
+            pipeline.offer(c);
+        }
+        let command = pipeline.take(master.tick);
         let (state, report) = master.tick(command.as_ref(), next);
         refused += report.rejected_goals as u64;
         if report.rejected_goals > 0 {
@@ -295,8 +316,9 @@ fn run(args: &Args) -> Result<(), BoxError> {
         }
     }
     eprintln!(
-        "hexapod-bus: {} ticks, {overruns} overran, {refused} goals refused",
-        master.tick
+        "hexapod-bus: {} ticks, {overruns} overran, {refused} goals refused; {}",
+        master.tick,
+        pipeline.summary()
     );
     Ok(())
 }

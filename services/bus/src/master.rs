@@ -28,7 +28,7 @@ const MAX_LATE_MARGIN_S: f64 = 0.010;
 
 /// Bytes read per servo per tick: present position, speed, load, voltage and
 /// temperature (36..=43), one READ: the health costs two bytes of wire time.
-const READ_LENGTH: u8 = 8;
+pub const READ_LENGTH: u8 = 8;
 
 #[derive(Debug, Clone)]
 pub struct MasterConfig {
@@ -395,6 +395,11 @@ impl BusMaster {
 
     pub fn reads_per_tick(&self) -> usize {
         self.reads_per_tick
+    }
+
+    /// The bus timing the master runs by.
+    pub fn timing(&self) -> &BusTiming {
+        &self.timing
     }
 
     /// Reads position, speed, load, voltage and temperature of one servo;

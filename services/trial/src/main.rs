@@ -37,6 +37,8 @@ enum Cmd {
         /// Override every scenario's time limit (simulated seconds).
         #[arg(long)]
         time_limit: Option<f64>,
+        #[command(flatten)]
+        bus: BusArgs,
     },
 }
 
@@ -62,10 +64,35 @@ struct RunArgs {
     /// process starts.
     #[arg(long, value_parser = parse_kill)]
     kill: Vec<(String, f64)>,
+    #[command(flatten)]
+    bus: BusArgs,
+}
+
+/// Which servo side a trial runs against.
+#[derive(Debug, Clone, Copy, clap::Args)]
+struct BusArgs {
     /// Through the bus master: the sim serves a virtual AX-12A chain on a
-    /// pty (real time, 16 ms adapter latency) and `hexapod-bus` drives it.
+    /// pty (real time) and `hexapod-bus` drives it.
     #[arg(long)]
     via_bus: bool,
+    /// The USB adapter latency timer the virtual bus models, with
+    /// `--via-bus`: 16 ms is the FTDI default (two reads a tick), 1 ms the
+    /// udev-tuned setting (every servo every tick).
+    #[arg(long, default_value_t = 16.0, value_parser = parse_latency_timer_ms)]
+    latency_timer_ms: f64,
+}
+
+fn parse_latency_timer_ms(text: &str) -> Result<f64, String> {
+    let ms: f64 = text.parse().map_err(|e| format!("{e}"))?;
+    let range = hexapod_dynamixel::bus_timing::LATENCY_TIMER_RANGE_MS;
+    if !range.contains(&ms) {
+        return Err(format!(
+            "the latency timer must be {}-{} ms, got {ms}",
+            range.start(),
+            range.end()
+        ));
+    }
+    Ok(ms)
 }
 
 /// No new simulated tick for this long: the system is stuck.
@@ -89,7 +116,7 @@ fn main() -> ExitCode {
                 );
             })
         }
-        Cmd::Table { time_limit } => table(time_limit, &shutdown),
+        Cmd::Table { time_limit, bus } => table(time_limit, bus, &shutdown),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -118,14 +145,15 @@ const TRUTH_SOURCE: &str = "sim";
 fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
     let system = System::builtin();
     let link = link.to_string_lossy();
-    let plan = if args.via_bus {
+    let latency_timer_ms = args.bus.latency_timer_ms.to_string();
+    let plan = if args.bus.via_bus {
         system.plan(
             "via-bus",
             &[
                 ("scenario", &args.scenario),
                 ("gait", args.gait.label()),
                 ("link", &link),
-                ("latency_timer_ms", "16"),
+                ("latency_timer_ms", &latency_timer_ms),
             ],
         )?
     } else {
@@ -193,7 +221,7 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool, log: Log) -> Result<TrialRepor
     // stops every process it started.
     let mut processes = Supervisor::start(plan, &namespace, &log_dir)?;
     let started = Instant::now();
-    let mut judge = Judge::new(&scenario, time_limit_s, !args.via_bus);
+    let mut judge = Judge::new(&scenario, time_limit_s, !args.bus.via_bus);
     let mut kills = args.kill.clone();
     kills.sort_by(|a, b| a.1.total_cmp(&b.1));
     let mut jumps = judge::GoalJumps::default();
@@ -292,7 +320,7 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool, log: Log) -> Result<TrialRepor
     Ok(report)
 }
 
-fn table(time_limit: Option<f64>, shutdown: &AtomicBool) -> Result<(), String> {
+fn table(time_limit: Option<f64>, bus: BusArgs, shutdown: &AtomicBool) -> Result<(), String> {
     println!(
         "| scenario | gait | success | reason | distance m | sim s | speed cm/s | max tilt deg | body contact s | min support legs | peak femur torque / stall | real-time factor |"
     );
@@ -323,7 +351,7 @@ fn table(time_limit: Option<f64>, shutdown: &AtomicBool) -> Result<(), String> {
                     time_limit,
                     log_dir: None,
                     truth_csv: None,
-                    via_bus: false,
+                    bus,
                     kill: Vec::new(),
                 },
                 shutdown,

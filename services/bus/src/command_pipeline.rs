@@ -1,0 +1,178 @@
+//! Which gait command a bus tick applies.
+//!
+//! The controllers answer each servo state with a command (contact
+//! detector, then gait planner: well under a millisecond when the machine
+//! is quiet). At a 16 ms adapter latency the tick's two reads end about
+//! 0.2 ms before the next tick's goal write, so the answer to the state
+//! just published sometimes makes it in time and mostly does not; and a
+//! tick with only one read publishes at 16.7 ms and its answer always
+//! does. Applying whatever has arrived then makes the goal step irregular:
+//! a tick with no new goal (the femur catches up, its lag shrinks) and
+//! then one that lands on a lagging leg. The contact detector reads the
+//! lag as a tactile signal, so each such hiccup can declare a foot down in
+//! the air. A fixed pipeline delay turns the race into a constant: with
+//! `lag_ticks` = 1 a tick applies the answer to the state before the last
+//! one, whichever answers have arrived.
+
+use hexapod_dynamixel::bus_timing::BusTiming;
+use hexapod_ipc::messages::JointCommand;
+use hexapod_model::TICK_S;
+
+/// Time the controllers need between a state and their answer for it to
+/// count on making the next tick (with margin for a loaded machine).
+pub const CONTROLLER_BUDGET_S: f64 = 0.003;
+
+/// Commands kept waiting for their turn: more than the pipeline delay can
+/// ever need.
+const WAITING_CAPACITY: usize = 8;
+
+/// The pipeline delay the bus timing implies: 1 tick when the reads a tick
+/// holds end within the controllers' budget of the next tick, else 0.
+pub fn lag_ticks_for(timing: &BusTiming, read_length: u8, servos: usize) -> u64 {
+    let reads = timing
+        .reads_per_tick(TICK_S, servos, read_length)
+        .min(servos);
+    let busy_s =
+        timing.sync_write_cost_s(servos, 2) + reads as f64 * timing.read_cost_s(read_length);
+    u64::from(busy_s > TICK_S - CONTROLLER_BUDGET_S)
+}
+
+/// Commands in arrival order, and how old the ones applied were.
+#[derive(Debug)]
+pub struct CommandPipeline {
+    lag_ticks: u64,
+    waiting: Vec<JointCommand>,
+    /// Ticks in which the command in force answered a state this many
+    /// ticks old (index 0: the last published state; the last bucket: that
+    /// old or older); a regular pipeline puts every tick in one bucket.
+    pub age_counts: [u64; 4],
+    in_force_tick: Option<u64>,
+}
+
+impl CommandPipeline {
+    pub fn new(lag_ticks: u64) -> Self {
+        Self {
+            lag_ticks,
+            waiting: Vec::with_capacity(WAITING_CAPACITY),
+            age_counts: [0; 4],
+            in_force_tick: None,
+        }
+    }
+
+    pub fn lag_ticks(&self) -> u64 {
+        self.lag_ticks
+    }
+
+    /// A command has arrived.
+    pub fn offer(&mut self, command: JointCommand) {
+        if self.waiting.len() == WAITING_CAPACITY {
+            self.waiting.remove(0);
+        }
+        self.waiting.push(command);
+    }
+
+    /// The command the next tick applies, given the tick of the last state
+    /// published: the newest waiting command that answers a state at least
+    /// `lag_ticks` older, or None to keep the goals in force. A command
+    /// answering a state newer than the last published one comes from a
+    /// world before a restart of this process: it is due at once, so a
+    /// restarted bus master never waits on a planner's old numbering.
+    pub fn take(&mut self, last_state_tick: u64) -> Option<JointCommand> {
+        let due = |c: &JointCommand| {
+            c.tick > last_state_tick || c.tick + self.lag_ticks <= last_state_tick
+        };
+        let chosen = self.waiting.iter().rposition(due);
+        let taken = chosen.map(|at| {
+            let command = self.waiting[at];
+            self.waiting.drain(..=at);
+            command
+        });
+        if let Some(c) = taken {
+            self.in_force_tick = Some(c.tick.min(last_state_tick));
+        }
+        if let Some(answered) = self.in_force_tick {
+            let age = (last_state_tick - answered).min(self.age_counts.len() as u64 - 1);
+            self.age_counts[age as usize] += 1;
+        }
+        taken
+    }
+
+    /// The age counts as one line for the log.
+    pub fn summary(&self) -> String {
+        let total: u64 = self.age_counts.iter().sum::<u64>().max(1);
+        let pct = |n: u64| 100.0 * n as f64 / total as f64;
+        format!(
+            "command in force answered the last state in {:.1}% of ticks, the one before in {:.1}%, \
+             2 before in {:.1}%, older in {:.1}% (pipeline delay {} tick)",
+            pct(self.age_counts[0]),
+            pct(self.age_counts[1]),
+            pct(self.age_counts[2]),
+            pct(self.age_counts[3]),
+            self.lag_ticks
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hexapod_model::legs::NUM_JOINTS;
+
+    fn answer(tick: u64) -> JointCommand {
+        JointCommand::new(tick, [0.0; NUM_JOINTS], &[])
+    }
+
+    #[test]
+    fn with_no_delay_the_newest_answer_is_applied() {
+        let mut p = CommandPipeline::new(0);
+        p.offer(answer(4));
+        p.offer(answer(5));
+        assert_eq!(p.take(5).map(|c| c.tick), Some(5));
+        assert_eq!(p.take(6).map(|c| c.tick), None);
+        assert_eq!(p.age_counts, [1, 1, 0, 0]);
+    }
+
+    #[test]
+    fn with_one_tick_delay_an_early_answer_waits_its_turn() {
+        let mut p = CommandPipeline::new(1);
+        // State 5 published; the answers to 4 and (in a won race) 5 are in.
+        p.offer(answer(4));
+        p.offer(answer(5));
+        assert_eq!(p.take(5).map(|c| c.tick), Some(4));
+        // Next tick: the answer to 5 is due whether or not 6's has come.
+        p.offer(answer(6));
+        assert_eq!(p.take(6).map(|c| c.tick), Some(5));
+        assert_eq!(p.take(7).map(|c| c.tick), Some(6));
+        assert_eq!(p.age_counts, [0, 3, 0, 0]);
+    }
+
+    #[test]
+    fn a_late_answer_keeps_the_goals_and_counts_as_old() {
+        let mut p = CommandPipeline::new(1);
+        p.offer(answer(9));
+        assert_eq!(p.take(10).map(|c| c.tick), Some(9));
+        // The answer to 10 did not come in time for tick 12.
+        assert_eq!(p.take(11).map(|c| c.tick), None);
+        assert_eq!(p.age_counts, [0, 1, 1, 0]);
+    }
+
+    #[test]
+    fn an_answer_from_before_a_restart_is_due_at_once() {
+        let mut p = CommandPipeline::new(1);
+        p.offer(answer(5_000));
+        assert_eq!(p.take(3).map(|c| c.tick), Some(5_000));
+    }
+
+    #[test]
+    fn the_delay_follows_the_bus_timing() {
+        let at = |latency_timer_ms: f64| BusTiming {
+            baud: 1_000_000,
+            return_delay_us: 0,
+            latency_timer_ms,
+        };
+        // 16 ms: two reads end ~32.8 ms into the 33 ms tick.
+        assert_eq!(lag_ticks_for(&at(16.0), 8, NUM_JOINTS), 1);
+        // 1 ms: 18 reads of ~1 ms end ~20 ms in, 13 ms to spare.
+        assert_eq!(lag_ticks_for(&at(1.0), 8, NUM_JOINTS), 0);
+    }
+}
