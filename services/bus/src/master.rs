@@ -26,9 +26,7 @@ const LATENESS_QUANTILE: f64 = 0.9;
 /// process must not stop the reads for long).
 const MAX_LATE_MARGIN_S: f64 = 0.010;
 
-/// Bytes read per servo per tick: present position, speed, load, voltage and
-/// temperature (36..=43), one READ: the health costs two bytes of wire time.
-pub const READ_LENGTH: u8 = 8;
+pub use hexapod_dynamixel::bus_timing::SERVO_READ_LENGTH as READ_LENGTH;
 
 #[derive(Debug, Clone)]
 pub struct MasterConfig {

@@ -12,9 +12,7 @@ use hexapod_model::legs::NUM_JOINTS;
 /// The bus master's default (the paper's measured limit).
 pub const DEFAULT_READS_PER_TICK: usize = 2;
 
-/// Bytes the bus master reads per servo: present position to present
-/// temperature (addresses 36..=43).
-pub const READ_LENGTH: u8 = 8;
+pub use hexapod_dynamixel::bus_timing::SERVO_READ_LENGTH as READ_LENGTH;
 
 /// What one read of a servo returns, and when it was taken.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -14,6 +14,7 @@ use hexapod_ipc::node::{self as ipc, Ipc, Woken};
 use hexapod_ipc::topics::{self, ServiceNames};
 use hexapod_ipc::wire::WireEnum;
 use hexapod_launch::{Event, Plan, Supervisor, System};
+use hexapod_model::legs::NUM_JOINTS;
 use hexapod_model::scenario::{BUILT_INS, Scenario};
 use judge::{Judge, TrialReport};
 use std::path::{Path, PathBuf};
@@ -75,9 +76,10 @@ struct BusArgs {
     /// pty (real time) and `hexapod-bus` drives it.
     #[arg(long)]
     via_bus: bool,
-    /// The USB adapter latency timer the virtual bus models, with
-    /// `--via-bus`: 16 ms is the FTDI default (two reads a tick), 1 ms the
-    /// udev-tuned setting (every servo every tick).
+    /// The USB adapter latency timer the servo side models: the virtual
+    /// bus with `--via-bus`, else the direct simulator's read moments and
+    /// reads per tick. 16 ms is the FTDI default (two reads a tick), 1 ms
+    /// the udev-tuned setting (every servo every tick).
     #[arg(long, default_value_t = 16.0, value_parser = parse_latency_timer_ms)]
     latency_timer_ms: f64,
 }
@@ -157,14 +159,39 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
             ],
         )?
     } else {
-        system.plan(
+        let mut plan = system.plan(
             "sim",
             &[
                 ("scenario", &args.scenario),
                 ("gait", args.gait.label()),
                 ("clock", "lockstep"),
             ],
-        )?
+        )?;
+        // The direct simulator reads as the bus would at this latency: as
+        // many servos a tick as the bus timing fits, at the bus's moments.
+        let timing = hexapod_dynamixel::bus_timing::BusTiming {
+            baud: 1_000_000,
+            return_delay_us: 0,
+            latency_timer_ms: args.bus.latency_timer_ms,
+        };
+        let reads = timing
+            .reads_per_tick(
+                hexapod_model::TICK_S,
+                NUM_JOINTS,
+                hexapod_dynamixel::bus_timing::SERVO_READ_LENGTH,
+            )
+            .min(NUM_JOINTS)
+            .to_string();
+        plan.add_args(
+            TRUTH_SOURCE,
+            &[
+                "--latency-timer-ms",
+                &latency_timer_ms,
+                "--reads-per-tick",
+                &reads,
+            ],
+        )?;
+        plan
     };
     for (name, at) in &args.kill {
         if plan.service(name).is_none() {

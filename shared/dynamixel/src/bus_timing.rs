@@ -21,6 +21,10 @@ pub struct BusTiming {
 
 /// Guard kept free at the end of a tick for scheduling jitter.
 pub const TICK_MARGIN_S: f64 = 0.0002;
+/// Bytes the bus master reads from each servo per tick, in one READ:
+/// present position, speed, load, voltage and temperature (addresses
+/// 36..=43); the health costs two bytes of wire time.
+pub const SERVO_READ_LENGTH: u8 = 8;
 /// Bytes of a READ instruction packet (FF FF ID LEN INST ADDR N CHK).
 pub const READ_REQUEST_BYTES: usize = 8;
 
