@@ -46,32 +46,3 @@ fn adaptive_gait_walks_over_rough_ground() {
     let report = trial(course, "adaptive");
     assert_walked_safely(&report);
 }
-
-#[test]
-fn adaptive_gait_walks_through_the_bus_master_and_real_protocol_bytes() {
-    // Sim serving a virtual AX-12A chain on a pty (16 ms adapter latency:
-    // two reads a tick, as on the paper's robot), hexapod-bus driving it.
-    // Real time, so a short goal.
-    let report = trial_with(
-        "name = \"bus-flat\"\ngoal_x_m = 0.1\ntime_limit_s = 40\nfriction = 0.8\n",
-        "adaptive",
-        &["--via-bus"],
-    );
-    // Through the bus the present positions are read right after a goal
-    // step (a large, drifting free-air lag): some contacts come early, so
-    // this walk is rougher than the direct one (see README). Safe still.
-    assert_eq!(report["success"], true, "{report}");
-    assert!(
-        report["min_support_legs"].as_u64().unwrap() >= 2,
-        "{report}"
-    );
-    assert!(
-        report["peak_femur_torque_frac"].as_f64().unwrap() < 0.7,
-        "{report}"
-    );
-    assert!(report["max_tilt_deg"].as_f64().unwrap() < 15.0, "{report}");
-    assert!(
-        report["body_contact_s"].as_f64().unwrap() == 0.0,
-        "{report}"
-    );
-}

@@ -19,6 +19,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// SCHED_FIFO priority of the physics loop: above the bus master's (20),
+/// below the chain thread's (30), which must answer reads mid-step.
+const PHYSICS_PRIORITY: i32 = 25;
+
 pub fn serve_pty(
     world: &mut World,
     ipc: &Ipc,
@@ -63,6 +67,16 @@ pub fn serve_pty(
     // follow every step, so a read sees the servo as it is at that moment.
     let substeps = world.settings().substeps;
     let step_wall = Duration::from_secs_f64(TICK_S / substeps as f64);
+    // A physics step that runs late lets the simulated servos fall behind
+    // the wall clock the bus master reads them by: on a busy machine they
+    // look slower than they are, and their lag reads as contacts. Real
+    // servos never wait for a CPU, so the physics asks for real-time
+    // scheduling too, just below the chain thread that answers the bus.
+    if let Err(e) = hexapod_dynamixel::bus_timing::request_realtime_priority(PHYSICS_PRIORITY) {
+        eprintln!(
+            "hexapod-sim: warning: physics: {e}; on a busy machine it may fall behind real time"
+        );
+    }
     let mut next = Instant::now();
     while !shutdown.load(Ordering::Relaxed) && max_ticks.is_none_or(|m| tick < m) {
         let mut in_progress = TickInProgress::default();
