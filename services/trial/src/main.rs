@@ -38,6 +38,9 @@ enum Cmd {
         /// Override every scenario's time limit (simulated seconds).
         #[arg(long)]
         time_limit: Option<f64>,
+        /// Only these gaits (repeat the option); every gait by default.
+        #[arg(long = "gait")]
+        gaits: Vec<GaitKind>,
         #[command(flatten)]
         bus: BusArgs,
     },
@@ -118,7 +121,18 @@ fn main() -> ExitCode {
                 );
             })
         }
-        Cmd::Table { time_limit, bus } => table(time_limit, bus, &shutdown),
+        Cmd::Table {
+            time_limit,
+            gaits,
+            bus,
+        } => {
+            let gaits = if gaits.is_empty() {
+                GaitKind::ALL.to_vec()
+            } else {
+                gaits
+            };
+            table(time_limit, &gaits, bus, &shutdown)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -347,20 +361,24 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool, log: Log) -> Result<TrialRepor
     Ok(report)
 }
 
-fn table(time_limit: Option<f64>, bus: BusArgs, shutdown: &AtomicBool) -> Result<(), String> {
+fn table(
+    time_limit: Option<f64>,
+    gaits: &[GaitKind],
+    bus: BusArgs,
+    shutdown: &AtomicBool,
+) -> Result<(), String> {
     println!(
         "| scenario | gait | success | reason | distance m | sim s | speed cm/s | max tilt deg | body contact s | min support legs | peak femur torque / stall | real-time factor |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     // On a terminal a bar on stderr shows how far the table has got, with
     // the trials' lines above it; elsewhere the lines go to stderr as usual.
-    let bar = indicatif::ProgressBar::new((BUILT_INS.len() * GaitKind::ALL.len()) as u64)
-        .with_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:30} {pos}/{len} trials, {elapsed} elapsed, about {eta} left: {msg}",
-            )
-            .expect("a valid progress template"),
-        );
+    let bar = indicatif::ProgressBar::new((BUILT_INS.len() * gaits.len()) as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} trials, {elapsed} elapsed, about {eta} left: {msg}",
+        )
+        .expect("a valid progress template"),
+    );
     let log = |line: String| {
         if bar.is_hidden() {
             eprintln!("{line}");
@@ -369,7 +387,7 @@ fn table(time_limit: Option<f64>, bus: BusArgs, shutdown: &AtomicBool) -> Result
         }
     };
     for (name, _) in BUILT_INS {
-        for &gait in GaitKind::ALL {
+        for &gait in gaits {
             bar.set_message(format!("{name} {gait}"));
             let r = run_one(
                 &RunArgs {
