@@ -16,13 +16,13 @@ use serde_json::Value;
 
 /// The 20 deg ramp of `incline.toml` from x = 0.3 m, rising 0.15 m to a
 /// plateau at x = 0.712 m; the goal puts the body over the plateau.
-const INCLINE: &str = "name = \"short-incline\"\ngoal_x_m = 0.9\ntime_limit_s = 110\nfriction = 0.8\n\
+const INCLINE: &str = "name = \"short-incline\"\ngoal_x_m = 0.9\ntime_limit_s = 110\n\
     [[box]]\ncenter_m = [0.5095, 0.0, 0.0656]\nsize_m = [0.4386, 1.2, 0.02]\nrpy_deg = [0.0, -20.0, 0.0]\n\
     [[box]]\ncenter_m = [1.1121, 0.0, 0.075]\nsize_m = [0.8, 1.2, 0.15]\n";
 
 /// The first two 3 cm steps of `stairs.toml` (18 cm treads), from x = 0.3 m;
 /// the goal puts the body over the second step.
-const STAIRS: &str = "name = \"short-stairs\"\ngoal_x_m = 0.65\ntime_limit_s = 80\nfriction = 0.8\n\
+const STAIRS: &str = "name = \"short-stairs\"\ngoal_x_m = 0.65\ntime_limit_s = 80\n\
     [[box]]\ncenter_m = [0.75, 0.0, 0.015]\nsize_m = [0.9, 1.2, 0.03]\n\
     [[box]]\ncenter_m = [0.84, 0.0, 0.03]\nsize_m = [0.72, 1.2, 0.06]\n";
 
@@ -45,7 +45,7 @@ const BLOCK_HEIGHTS_HALF_CM: [[u8; 5]; 9] = [
 /// rear legs on them.
 fn blocks() -> String {
     let mut text = String::from(
-        "name = \"short-blocks\"\ngoal_x_m = 0.8\ntime_limit_s = 95\nfriction = 0.8\n",
+        "name = \"short-blocks\"\ngoal_x_m = 0.8\ntime_limit_s = 95\n",
     );
     for (row, heights) in BLOCK_HEIGHTS_HALF_CM.iter().enumerate() {
         for (column, &h) in heights.iter().enumerate() {

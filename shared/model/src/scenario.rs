@@ -15,6 +15,18 @@ pub const BUILT_INS: [(&str, &str); 5] = [
     ("rough", include_str!("../../data/scenarios/rough.toml")),
 ];
 
+/// Friction coefficient of terrain that does not state its own: hard
+/// plastic (the PhantomX foot tips, ABS/nylon) on wood or plywood, whose
+/// static coefficient tables give as about 0.4-0.6 (The Engineering
+/// Toolbox, "Friction and Friction Coefficients"; published plastic-on-wood
+/// figures). The paper's wooden incline is "a bit slippery" for its robot,
+/// so the middle of that range rather than the 0.8 used before.
+pub const DEFAULT_FRICTION: f64 = 0.5;
+
+fn default_friction() -> f64 {
+    DEFAULT_FRICTION
+}
+
 /// Most vertices a height field may have (keeps a typo from eating memory).
 const MAX_HEIGHTFIELD_VERTICES: usize = 1_000_000;
 
@@ -26,7 +38,9 @@ pub struct Scenario {
     pub goal_x_m: f64,
     /// Simulated seconds.
     pub time_limit_s: f64,
-    /// Friction coefficient of all terrain unless a box sets its own.
+    /// Friction coefficient of all terrain unless a box sets its own;
+    /// optional, [`DEFAULT_FRICTION`] when left out.
+    #[serde(default = "default_friction")]
     pub friction: f64,
     #[serde(default)]
     pub start: Start,
@@ -237,6 +251,18 @@ seed = 7
         let mean = inner.iter().sum::<f64>() / inner.len() as f64;
         assert!((mean - 0.015).abs() < 0.002, "{mean}");
         assert!(heights[0].iter().all(|&z| z == 0.0));
+    }
+
+    #[test]
+    fn a_missing_friction_is_the_cited_default() {
+        let s = Scenario::parse("m.toml", "name = \"t\"\ngoal_x_m = 1.0\ntime_limit_s = 10\n")
+            .unwrap();
+        assert_eq!(s.friction, 0.5);
+        assert_eq!(s.friction, DEFAULT_FRICTION);
+        for (name, _) in BUILT_INS {
+            let built_in = Scenario::resolve(name).unwrap();
+            assert_eq!(built_in.friction, DEFAULT_FRICTION, "{name}");
+        }
     }
 
     #[test]
