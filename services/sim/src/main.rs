@@ -100,6 +100,13 @@ struct Args {
     /// writes a new one (a torque-on after Alarm Shutdown does).
     #[arg(long, value_name = "ID:UNITS", value_parser = parse_torque_limit)]
     fault_torque_limit: Option<(u8, u16)>,
+    /// A randomised robot and world drawn from SEED (masses, centre of
+    /// mass, friction, servo strength, gearbox friction, backlash,
+    /// calibration errors, rough-terrain and encoder-noise seeds; ranges in
+    /// `hexapod_model::randomize`). Only the simulated robot changes: the
+    /// controllers keep the nominal robot file.
+    #[arg(long, value_name = "SEED")]
+    randomize: Option<u64>,
 }
 
 fn parse_torque_limit(text: &str) -> Result<(u8, u16), String> {
@@ -160,8 +167,19 @@ fn main() -> ExitCode {
 }
 
 fn run(args: &Args) -> Result<(), BoxError> {
-    let scenario = Scenario::resolve(&args.scenario)?;
-    let robot = RobotModel::load_given(args.robot.as_deref())?;
+    let mut scenario = Scenario::resolve(&args.scenario)?;
+    let mut robot = RobotModel::load_given(args.robot.as_deref())?;
+    let variant = args
+        .randomize
+        .map(hexapod_model::randomize::Variant::draw);
+    if let Some(variant) = &variant {
+        variant.apply_to_robot(&mut robot);
+        variant.apply_to_scenario(&mut scenario);
+        eprintln!(
+            "hexapod-sim: randomised variant {}",
+            serde_json::to_string(variant)?
+        );
+    }
     if args.substeps == 0 || args.solver_iterations == 0 {
         return Err("--substeps and --solver-iterations must be at least 1".into());
     }
@@ -184,6 +202,12 @@ fn run(args: &Args) -> Result<(), BoxError> {
                 format!("--fault-weak-servo: no servo with ID {id} in the robot file")
             })?;
         world.set_servo_strength(joint, fraction);
+    }
+    if let Some(variant) = &variant {
+        for joint in 0..hexapod_model::legs::NUM_JOINTS {
+            world.scale_servo_strength(joint, variant.stall_torque_scale[joint]);
+            world.set_calibration_error_units(joint, variant.calibration_error_units[joint]);
+        }
     }
     if !(args.latency_timer_ms.is_finite() && args.latency_timer_ms >= 0.0) || args.baud == 0 {
         return Err("--latency-timer-ms must be >= 0 and --baud > 0".into());

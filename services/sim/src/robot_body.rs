@@ -36,6 +36,21 @@ fn to_vec(v: nalgebra::Vector3<f64>) -> Vector {
 /// A friction coefficient high enough that the terrain's (combined with Min) rules.
 const ROBOT_FRICTION: f32 = 10.0;
 
+/// The body plate's mass as a uniform cuboid, its centre of mass moved by
+/// the robot file's `body.com_offset_m` (the inertia about the centre of
+/// mass is kept: a battery shifted by a centimetre).
+fn body_mass_properties(robot: &RobotModel) -> MassProperties {
+    let [hx, hy, hz] = robot.body.size_m.map(|s| s / 2.0);
+    let m = robot.body.mass_kg;
+    let inertia = Vector::new(
+        (m / 3.0 * (hy * hy + hz * hz)) as f32,
+        (m / 3.0 * (hx * hx + hz * hz)) as f32,
+        (m / 3.0 * (hx * hx + hy * hy)) as f32,
+    );
+    let [cx, cy, cz] = robot.body.com_offset_m.map(|c| c as f32);
+    MassProperties::new(Vector::new(cx, cy, cz), m as f32, inertia)
+}
+
 /// Adds the robot with its body at `body_pose` and every joint at zero; the
 /// caller then sets the joint coordinates (see `World::set_joint_angles`).
 pub fn build(
@@ -55,7 +70,7 @@ pub fn build(
     let [sx, sy, sz] = robot.body.size_m.map(|s| s as f32 / 2.0);
     let body_collider = colliders.insert_with_parent(
         ColliderBuilder::cuboid(sx, sy, sz)
-            .mass(robot.body.mass_kg as f32)
+            .mass_properties(body_mass_properties(robot))
             .friction(ROBOT_FRICTION)
             .friction_combine_rule(CoefficientCombineRule::Min)
             .collision_groups(robot_groups()),

@@ -98,6 +98,9 @@ pub struct World {
     /// Backlash, heat, overload and sensor of each servo.
     servos: Vec<ServoModel>,
     goals_units: [u16; NUM_JOINTS],
+    /// Per servo: its zero's error against the robot file's (randomised
+    /// trials); the servo reports true + error.
+    calibration_error_units: [i16; NUM_JOINTS],
     torque_enabled: [bool; NUM_JOINTS],
     /// Compliance, punch and torque limit in force per servo.
     drive_registers: [servo_drive::DriveRegisters; NUM_JOINTS],
@@ -173,6 +176,7 @@ impl World {
             dof_ids,
             servos: Vec::new(),
             goals_units,
+            calibration_error_units: [0; NUM_JOINTS],
             torque_enabled: [true; NUM_JOINTS],
             drive_registers: [servo_drive::DriveRegisters::from_params(&robot.servo); NUM_JOINTS],
             settings,
@@ -265,16 +269,30 @@ impl World {
 
     /// Sets a goal in servo units; clamped to the joint's limits as a real
     /// servo's angle-limit registers would.
+    /// (In the servo's own units: with a calibration error the drive
+    /// aims at goal - error in the kinematic frame.)
     pub fn set_goal_units(&mut self, joint: usize, goal_units: u16) {
         let (leg, kind) = hexapod_model::legs::joint_of_index(joint).expect("joint index < 18");
         let [min, max] = self.robot.leg_geometry(leg).limits_rad[kind as usize];
         let lo = ax12::rad_to_units(min);
         let hi = ax12::rad_to_units(max);
-        self.goals_units[joint] = goal_units.clamp(lo, hi);
+        let servo_goal = i32::from(goal_units.clamp(lo, hi));
+        let true_goal = servo_goal - i32::from(self.calibration_error_units[joint]);
+        self.goals_units[joint] = true_goal.clamp(0, i32::from(ax12::MAX_POSITION_UNITS)) as u16;
     }
 
+    /// The Goal Position register (the servo's own units).
     pub fn goal_units(&self, joint: usize) -> u16 {
-        self.goals_units[joint]
+        let servo_goal =
+            i32::from(self.goals_units[joint]) + i32::from(self.calibration_error_units[joint]);
+        servo_goal.clamp(0, i32::from(ax12::MAX_POSITION_UNITS)) as u16
+    }
+
+    /// A servo whose own zero sits `error_units` from the one the robot
+    /// file assumes (an imperfect calibration): it reports true + error and
+    /// is driven to goal - error. The goal in force keeps its true angle.
+    pub fn set_calibration_error_units(&mut self, joint: usize, error_units: i16) {
+        self.calibration_error_units[joint] = error_units;
     }
 
     pub fn set_torque_enabled(&mut self, joint: usize, enabled: bool) {
@@ -296,10 +314,16 @@ impl World {
         self.servos[joint].strength = fraction;
     }
 
+    /// Scales one servo's stall torque by `factor` (a randomised servo).
+    pub fn scale_servo_strength(&mut self, joint: usize, factor: f64) {
+        self.servos[joint].strength *= factor;
+    }
+
     /// Present Position as the servo's sensor reads it now: the output's
     /// angle with the sensor's noise, in whole units.
     pub fn read_position_units(&mut self, joint: usize) -> u16 {
-        let angle = self.joint_angle_rad(joint);
+        let angle = self.joint_angle_rad(joint)
+            + f64::from(self.calibration_error_units[joint]) * ax12::RAD_PER_UNIT;
         self.servos[joint].encoder.read_units(angle)
     }
 

@@ -10,6 +10,7 @@ pub mod legs;
 pub mod levelling;
 pub mod odometry;
 pub mod plane;
+pub mod randomize;
 pub mod rng;
 pub mod robot;
 pub mod scenario;

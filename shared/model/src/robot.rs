@@ -43,6 +43,10 @@ pub struct Geometry {
 pub struct Body {
     pub size_m: [f64; 3],
     pub mass_kg: f64,
+    /// Centre of mass of the body plate from its geometric centre, in the
+    /// body frame (battery and electronics placed off centre). Optional, 0.
+    #[serde(default)]
+    pub com_offset_m: [f64; 3],
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -150,6 +154,7 @@ impl RobotModel {
         config::positive("geometry.foot_radius_m", g.foot_radius_m)?;
         config::all_positive("body.size_m", &self.body.size_m)?;
         config::positive("body.mass_kg", self.body.mass_kg)?;
+        config::all_finite("body.com_offset_m", &self.body.com_offset_m)?;
         config::positive("links.coxa_mass_kg", self.links.coxa_mass_kg)?;
         config::positive("links.femur_mass_kg", self.links.femur_mass_kg)?;
         config::positive("links.tibia_mass_kg", self.links.tibia_mass_kg)?;
