@@ -44,9 +44,7 @@ const BLOCK_HEIGHTS_HALF_CM: [[u8; 5]; 9] = [
 /// The blocks course; the goal puts the body past their middle and the
 /// rear legs on them.
 fn blocks() -> String {
-    let mut text = String::from(
-        "name = \"short-blocks\"\ngoal_x_m = 0.8\ntime_limit_s = 95\n",
-    );
+    let mut text = String::from("name = \"short-blocks\"\ngoal_x_m = 0.8\ntime_limit_s = 95\n");
     for (row, heights) in BLOCK_HEIGHTS_HALF_CM.iter().enumerate() {
         for (column, &h) in heights.iter().enumerate() {
             let height_m = f64::from(h) * 0.005;

@@ -169,9 +169,7 @@ fn main() -> ExitCode {
 fn run(args: &Args) -> Result<(), BoxError> {
     let mut scenario = Scenario::resolve(&args.scenario)?;
     let mut robot = RobotModel::load_given(args.robot.as_deref())?;
-    let variant = args
-        .randomize
-        .map(hexapod_model::randomize::Variant::draw);
+    let variant = args.randomize.map(hexapod_model::randomize::Variant::draw);
     if let Some(variant) = &variant {
         variant.apply_to_robot(&mut robot);
         variant.apply_to_scenario(&mut scenario);

@@ -15,6 +15,10 @@ const TIP_DEG: f64 = 45.0;
 const MAX_BODY_CONTACT_S: f64 = 2.0;
 /// Support and torque are judged once the robot has stood up and calibrated.
 const SETTLE_S: f64 = 2.0;
+/// Stuck: the body centre has not advanced this far along x ...
+pub const STUCK_ADVANCE_M: f64 = 0.05;
+/// ... for this long (the adaptive gait walks about 1.1 cm/s: 66 cm).
+pub const STUCK_AFTER_S: f64 = 60.0;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct TrialReport {
@@ -41,6 +45,18 @@ pub struct TrialReport {
     /// Ticks whose ground truth never reached the judge (a failure in
     /// lockstep, where every tick must be judged).
     pub missed_ticks: u64,
+    /// Touchdowns (see `landing`) and their femur torque, fractions of stall.
+    pub landings: u32,
+    pub landing_p95_femur_torque_frac: f64,
+    pub landing_max_femur_torque_frac: f64,
+    #[serde(skip)]
+    pub landing_torques_frac: Vec<f64>,
+    /// The body tipped past 45 deg.
+    pub fell: bool,
+    /// At some point STUCK_AFTER_S went by without STUCK_ADVANCE_M of progress.
+    pub stuck: bool,
+    /// Overload bits coming on in the servos' status (Alarm Shutdown).
+    pub overload_shutdowns: u32,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -71,6 +87,13 @@ pub struct Judge {
     gaps: Vec<(u32, u64, u64)>,
     missed_ticks: u64,
     run: u32,
+    landings: crate::landing::Landings,
+    /// Where and when the body last made STUCK_ADVANCE_M of progress.
+    progress_mark: Option<(f64, f64)>,
+    stuck: bool,
+    /// End the trial as a failure once stuck (benchmarks), rather than
+    /// waiting for the time limit.
+    end_when_stuck: bool,
 }
 
 /// Gaps listed by number in the failure reason; the rest are counted.
@@ -80,10 +103,11 @@ impl Judge {
     /// A judge of `scenario`; `lockstep`: the simulator waits for the
     /// controllers, so every tick's truth must arrive.
     pub fn new(scenario: &Scenario, time_limit_s: f64, lockstep: bool) -> Self {
+        let stall_torque_nm = RobotModel::default().servo.stall_torque_nm;
         Self {
             goal_x_m: scenario.goal_x_m,
             time_limit_s,
-            stall_torque_nm: RobotModel::default().servo.stall_torque_nm,
+            stall_torque_nm,
             start_x_m: None,
             x_m: scenario.start.x_m,
             time_s: 0.0,
@@ -98,7 +122,17 @@ impl Judge {
             gaps: Vec::new(),
             missed_ticks: 0,
             run: 0,
+            landings: crate::landing::Landings::new(stall_torque_nm),
+            progress_mark: None,
+            stuck: false,
+            end_when_stuck: false,
         }
+    }
+
+    /// A stuck robot fails the trial at once (see STUCK_AFTER_S).
+    pub fn end_when_stuck(mut self, end: bool) -> Self {
+        self.end_when_stuck = end;
+        self
     }
 
     /// The simulator was restarted: the next tick not later than the last
@@ -148,6 +182,13 @@ impl Judge {
                     f64::from(truth.servo_torque_nm[joint_index(leg, JointKind::Femur)]).abs();
                 self.peak_femur_torque_nm = self.peak_femur_torque_nm.max(torque);
             }
+            self.landings.observe(truth);
+            let (mark_t, mark_x) = *self.progress_mark.get_or_insert((self.time_s, self.x_m));
+            if self.x_m >= mark_x + STUCK_ADVANCE_M {
+                self.progress_mark = Some((self.time_s, self.x_m));
+            } else if self.time_s - mark_t >= STUCK_AFTER_S {
+                self.stuck = true;
+            }
         }
         true
     }
@@ -185,6 +226,14 @@ impl Judge {
                 success: true,
                 reason: "goal line crossed".into(),
             });
+        }
+        if self.stuck && self.end_when_stuck {
+            return fail(format!(
+                "stuck: less than {:.0} cm in {STUCK_AFTER_S:.0} s, at x = {:.2} m of {:.2} m",
+                STUCK_ADVANCE_M * 100.0,
+                self.x_m,
+                self.goal_x_m
+            ));
         }
         if self.time_s >= self.time_limit_s {
             return fail(format!(
@@ -242,6 +291,7 @@ impl Judge {
         wall_time_s: f64,
     ) -> TrialReport {
         let distance = self.x_m - self.start_x_m.unwrap_or(self.x_m);
+        let landing_torques = self.landings.torques_frac();
         TrialReport {
             scenario: scenario.to_string(),
             gait: gait.to_string(),
@@ -268,6 +318,36 @@ impl Judge {
             max_resume_jump_rad: 0.0,
             restarts: 0,
             missed_ticks: self.missed_ticks,
+            landings: landing_torques.len() as u32,
+            landing_p95_femur_torque_frac: crate::landing::quantile(&landing_torques, 0.95)
+                .unwrap_or(0.0),
+            landing_max_femur_torque_frac: crate::landing::quantile(&landing_torques, 1.0)
+                .unwrap_or(0.0),
+            landing_torques_frac: landing_torques,
+            fell: self.max_tilt_deg > TIP_DEG,
+            stuck: self.stuck,
+            overload_shutdowns: 0,
+        }
+    }
+}
+
+/// Alarm Shutdowns from the servos' own status: an overload bit coming on
+/// in a servo's reading (it stays set until torque is re-enabled).
+#[derive(Debug, Default)]
+pub struct Shutdowns {
+    was_overloaded: [bool; hexapod_model::legs::NUM_JOINTS],
+    pub count: u32,
+}
+
+impl Shutdowns {
+    pub fn observe(&mut self, state: &hexapod_ipc::messages::ServoState) {
+        for (was, servo) in self.was_overloaded.iter_mut().zip(&state.servos) {
+            let now =
+                servo.status_error_bits & hexapod_dynamixel::protocol::StatusError::OVERLOAD != 0;
+            if now && !*was {
+                self.count += 1;
+            }
+            *was = now;
         }
     }
 }
@@ -389,6 +469,37 @@ mod tests {
             outcome.reason
         );
         assert_eq!(j.report("flat", "adaptive", outcome, 1.0).missed_ticks, 3);
+    }
+
+    #[test]
+    fn a_robot_without_progress_for_a_minute_is_stuck() {
+        let ticks_per_s = (1.0 / TICK_S).round() as u64;
+        let at = |tick: u64, x: f64| SimTruth {
+            body_position_m: [x, 0.0, 0.1],
+            ..truth(tick)
+        };
+        // 4 cm in 70 s after settling: stuck, and the trial ends so.
+        let mut j = judge(true).end_when_stuck(true);
+        for tick in 0..(72 * ticks_per_s) {
+            j.observe(&at(tick, 0.04 * tick as f64 / (72 * ticks_per_s) as f64));
+            if j.outcome().is_some() {
+                break;
+            }
+        }
+        let outcome = j.outcome().expect("stuck");
+        assert!(
+            outcome.reason.starts_with("stuck: less than 5 cm in 60 s"),
+            "{}",
+            outcome.reason
+        );
+        assert!((j.time_s() - 62.0).abs() < 0.1, "{}", j.time_s());
+        // 6 cm a minute is progress; without end_when_stuck the flag alone.
+        let mut j = judge(true);
+        for tick in 0..(90 * ticks_per_s) {
+            j.observe(&at(tick, 0.001 * tick as f64 * TICK_S));
+        }
+        assert_eq!(j.outcome(), None);
+        assert!(!j.stuck);
     }
 
     #[test]

@@ -6,7 +6,9 @@
 //! crosses the goal line or time runs out, stops everything and prints one
 //! JSON line. `table` runs every built-in with both gaits.
 
+mod bench;
 mod judge;
+mod landing;
 
 use clap::{Parser, Subcommand};
 use hexapod_ipc::messages::GaitKind;
@@ -44,10 +46,18 @@ enum Cmd {
         #[command(flatten)]
         bus: BusArgs,
     },
+    /// Randomised variants of every built-in with both gaits, in parallel:
+    /// a CSV row per trial and a Markdown table of success rates.
+    Bench(bench::BenchArgs),
+    /// The benchmark table from the CSV files of one or many runs.
+    Merge {
+        #[arg(required = true)]
+        csv: Vec<PathBuf>,
+    },
 }
 
 #[derive(Debug, clap::Args)]
-struct RunArgs {
+pub(crate) struct RunArgs {
     #[arg(long)]
     scenario: String,
     /// adaptive or regular.
@@ -70,21 +80,36 @@ struct RunArgs {
     kill: Vec<(String, f64)>,
     #[command(flatten)]
     bus: BusArgs,
+    /// A randomised robot and world drawn from SEED (`hexapod-sim
+    /// --randomize`); the controllers keep the nominal robot file.
+    #[arg(long, value_name = "SEED")]
+    randomize: Option<u64>,
+    /// Physics steps per 33 ms tick (default: the simulator's).
+    #[arg(long, value_name = "K")]
+    substeps: Option<usize>,
+    /// Fail at once when the body has not advanced 5 cm in 60 s (instead
+    /// of walking in place until the time limit).
+    #[arg(long)]
+    end_when_stuck: bool,
+    /// Print the benchmark's CSV row (no header) as the last line instead
+    /// of the JSON report (for `hexapod-trial bench --list`).
+    #[arg(long)]
+    csv_row: bool,
 }
 
 /// Which servo side a trial runs against.
 #[derive(Debug, Clone, Copy, clap::Args)]
-struct BusArgs {
+pub(crate) struct BusArgs {
     /// Through the bus master: the sim serves a virtual AX-12A chain on a
     /// pty (real time) and `hexapod-bus` drives it.
     #[arg(long)]
-    via_bus: bool,
+    pub(crate) via_bus: bool,
     /// The USB adapter latency timer the servo side models: the virtual
     /// bus with `--via-bus`, else the direct simulator's read moments and
     /// reads per tick. 16 ms is the FTDI default (two reads a tick), 1 ms
     /// the udev-tuned setting (every servo every tick).
     #[arg(long, default_value_t = 16.0, value_parser = parse_latency_timer_ms)]
-    latency_timer_ms: f64,
+    pub(crate) latency_timer_ms: f64,
 }
 
 fn parse_latency_timer_ms(text: &str) -> Result<f64, String> {
@@ -115,10 +140,14 @@ fn main() -> ExitCode {
     let result = match args.command {
         Cmd::Run(run_args) => {
             run_one(&run_args, &shutdown, &|line| eprintln!("{line}")).map(|report| {
-                println!(
-                    "{}",
-                    serde_json::to_string(&report).expect("report serialises")
-                );
+                if run_args.csv_row {
+                    println!("{}", bench::csv_row(&report, &run_args));
+                } else {
+                    println!(
+                        "{}",
+                        serde_json::to_string(&report).expect("report serialises")
+                    );
+                }
             })
         }
         Cmd::Table {
@@ -133,6 +162,8 @@ fn main() -> ExitCode {
             };
             table(time_limit, &gaits, bus, &shutdown)
         }
+        Cmd::Bench(bench_args) => bench::run(&bench_args, &shutdown),
+        Cmd::Merge { csv } => bench::merge(&csv),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -207,6 +238,13 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
         )?;
         plan
     };
+    let mut plan = plan;
+    if let Some(seed) = args.randomize {
+        plan.add_args(TRUTH_SOURCE, &["--randomize", &seed.to_string()])?;
+    }
+    if let Some(k) = args.substeps {
+        plan.add_args(TRUTH_SOURCE, &["--substeps", &k.to_string()])?;
+    }
     for (name, at) in &args.kill {
         if plan.service(name).is_none() {
             return Err(format!(
@@ -221,7 +259,11 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
 /// Where a trial's progress lines go: stderr, or above a progress bar.
 type Log<'a> = &'a dyn Fn(String);
 
-fn run_one(args: &RunArgs, shutdown: &AtomicBool, log: Log) -> Result<TrialReport, String> {
+pub(crate) fn run_one(
+    args: &RunArgs,
+    shutdown: &AtomicBool,
+    log: Log,
+) -> Result<TrialReport, String> {
     // Every argument is checked before anything starts.
     let scenario = Scenario::resolve(&args.scenario).map_err(|e| e.to_string())?;
     let time_limit_s = args.time_limit.unwrap_or(scenario.time_limit_s);
@@ -257,12 +299,16 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool, log: Log) -> Result<TrialRepor
     let commands = ipc
         .input(&topics::JOINT_COMMAND)
         .map_err(|e| e.to_string())?;
+    // What the servos report (not the truth): their Alarm Shutdowns.
+    let servo_states = ipc.input(&topics::SERVO_STATE).map_err(|e| e.to_string())?;
+    let mut shutdowns = judge::Shutdowns::default();
 
     // From here on every return, `?` or panic drops the supervisor, which
     // stops every process it started.
     let mut processes = Supervisor::start(plan, &namespace, &log_dir)?;
     let started = Instant::now();
-    let mut judge = Judge::new(&scenario, time_limit_s, !args.bus.via_bus);
+    let mut judge = Judge::new(&scenario, time_limit_s, !args.bus.via_bus)
+        .end_when_stuck(args.end_when_stuck);
     let mut kills = args.kill.clone();
     kills.sort_by(|a, b| a.1.total_cmp(&b.1));
     let mut jumps = judge::GoalJumps::default();
@@ -289,6 +335,9 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool, log: Log) -> Result<TrialRepor
         }
         while let Some(command) = commands.next().map_err(|e| e.to_string())? {
             jumps.observe(&command);
+        }
+        while let Some(state) = servo_states.next().map_err(|e| e.to_string())? {
+            shutdowns.observe(&state);
         }
         if progressed {
             last_progress = Instant::now();
@@ -358,6 +407,7 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool, log: Log) -> Result<TrialRepor
     report.max_goal_jump_rad = jumps.max_jump_rad;
     report.max_resume_jump_rad = jumps.max_resume_jump_rad;
     report.restarts = processes.restarts();
+    report.overload_shutdowns = shutdowns.count;
     Ok(report)
 }
 
@@ -398,6 +448,10 @@ fn table(
                     truth_csv: None,
                     bus,
                     kill: Vec::new(),
+                    randomize: None,
+                    substeps: None,
+                    end_when_stuck: false,
+                    csv_row: false,
                 },
                 shutdown,
                 &log,

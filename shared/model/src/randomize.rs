@@ -161,7 +161,10 @@ mod tests {
                 calibration_seen[(c + 3) as usize] = true;
             }
         }
-        assert!(calibration_seen.iter().all(|&s| s), "every offset -3..=3 occurs");
+        assert!(
+            calibration_seen.iter().all(|&s| s),
+            "every offset -3..=3 occurs"
+        );
         // Uniform draws reach near both ends of their range.
         let frictions: Vec<f64> = variants.iter().map(|v| v.friction_scale).collect();
         let lo = frictions.iter().copied().fold(f64::INFINITY, f64::min);
@@ -182,7 +185,10 @@ mod tests {
             (robot.links.femur_mass_kg - nominal.links.femur_mass_kg * v.link_mass_scale[1]).abs()
                 < 1e-12
         );
-        assert_eq!(robot.body.com_offset_m, [v.com_offset_m[0], v.com_offset_m[1], 0.0]);
+        assert_eq!(
+            robot.body.com_offset_m,
+            [v.com_offset_m[0], v.com_offset_m[1], 0.0]
+        );
         assert!(
             (robot.servo.backlash_units - nominal.servo.backlash_units * v.backlash_scale).abs()
                 < 1e-12

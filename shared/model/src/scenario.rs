@@ -255,8 +255,11 @@ seed = 7
 
     #[test]
     fn a_missing_friction_is_the_cited_default() {
-        let s = Scenario::parse("m.toml", "name = \"t\"\ngoal_x_m = 1.0\ntime_limit_s = 10\n")
-            .unwrap();
+        let s = Scenario::parse(
+            "m.toml",
+            "name = \"t\"\ngoal_x_m = 1.0\ntime_limit_s = 10\n",
+        )
+        .unwrap();
         assert_eq!(s.friction, 0.5);
         assert_eq!(s.friction, DEFAULT_FRICTION);
         for (name, _) in BUILT_INS {

@@ -1,0 +1,554 @@
+//! The robustness benchmark: N randomised variants (seeds S..S+N) of every
+//! built-in terrain with both gaits, J trials at a time, each trial its own
+//! processes in its own iceoryx2 namespace. One CSV row per trial (with the
+//! command that reruns it alone) and a Markdown table of the rates.
+//! `--list` prints the trials as self-contained commands instead, whose
+//! rows `merge` turns into the same table: GNU parallel or a job array can
+//! spread them over machines.
+
+use crate::judge::TrialReport;
+use crate::{BusArgs, RunArgs, run_one};
+use hexapod_ipc::messages::GaitKind;
+use hexapod_ipc::wire::WireEnum;
+use hexapod_model::scenario::BUILT_INS;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::AtomicBool;
+
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Randomised variants per terrain and gait.
+    #[arg(long)]
+    trials: u64,
+    /// Trials run at the same time.
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
+    /// First variant's seed; the variants are SEED..SEED+TRIALS, the same
+    /// for every terrain and gait (paired comparisons).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Physics steps per tick (default: the simulator's).
+    #[arg(long)]
+    substeps: Option<usize>,
+    /// Only these terrains (comma separated; default: every built-in).
+    #[arg(long, value_delimiter = ',')]
+    scenarios: Vec<String>,
+    /// Only these gaits (comma separated; default: both).
+    #[arg(long, value_delimiter = ',')]
+    gaits: Vec<GaitKind>,
+    /// Where the CSV rows go.
+    #[arg(long, default_value = "bench.csv")]
+    csv: PathBuf,
+    /// Print one self-contained trial command per line and exit.
+    #[arg(long)]
+    list: bool,
+}
+
+/// One trial of the benchmark.
+#[derive(Debug, Clone)]
+struct Job {
+    scenario: String,
+    gait: GaitKind,
+    seed: u64,
+}
+
+fn jobs(args: &BenchArgs) -> Result<Vec<Job>, String> {
+    let scenarios: Vec<String> = if args.scenarios.is_empty() {
+        BUILT_INS.iter().map(|(n, _)| n.to_string()).collect()
+    } else {
+        for name in &args.scenarios {
+            if !BUILT_INS.iter().any(|(n, _)| n == name) {
+                return Err(format!("--scenarios: {name} is not a built-in"));
+            }
+        }
+        args.scenarios.clone()
+    };
+    let gaits = if args.gaits.is_empty() {
+        GaitKind::ALL.to_vec()
+    } else {
+        args.gaits.clone()
+    };
+    let mut jobs = Vec::new();
+    // Seed-major: a partial run has every terrain and gait at similar N.
+    for seed in args.seed..args.seed + args.trials {
+        for scenario in &scenarios {
+            for &gait in &gaits {
+                jobs.push(Job {
+                    scenario: scenario.clone(),
+                    gait,
+                    seed,
+                });
+            }
+        }
+    }
+    Ok(jobs)
+}
+
+fn run_args(job: &Job, substeps: Option<usize>) -> RunArgs {
+    RunArgs {
+        scenario: job.scenario.clone(),
+        gait: job.gait,
+        time_limit: None,
+        log_dir: None,
+        truth_csv: None,
+        kill: Vec::new(),
+        // The direct simulator at the FTDI default latency (two reads a tick).
+        bus: BusArgs {
+            via_bus: false,
+            latency_timer_ms: 16.0,
+        },
+        randomize: Some(job.seed),
+        substeps,
+        end_when_stuck: true,
+        csv_row: false,
+    }
+}
+
+/// The command that runs this trial alone and prints its CSV row.
+fn command(args: &RunArgs) -> String {
+    let binary = std::env::current_exe()
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|_| "hexapod-trial".into());
+    let mut line = format!(
+        "{binary} run --scenario {} --gait {}",
+        args.scenario,
+        args.gait.label()
+    );
+    if let Some(seed) = args.randomize {
+        line.push_str(&format!(" --randomize {seed}"));
+    }
+    if let Some(k) = args.substeps {
+        line.push_str(&format!(" --substeps {k}"));
+    }
+    if args.end_when_stuck {
+        line.push_str(" --end-when-stuck");
+    }
+    line
+}
+
+pub const CSV_HEADER: &str = "scenario,gait,seed,substeps,success,reason,distance_m,sim_time_s,wall_time_s,realtime_factor,speed_m_per_s,max_tilt_deg,body_contact_s,min_support_legs,peak_femur_torque_frac,landings,landing_p95_femur_torque_frac,landing_max_femur_torque_frac,fell,stuck,overload_shutdowns,missed_ticks,landing_torques_frac,rerun";
+
+/// A CSV field, quoted when it holds a comma, a quote or a line break.
+fn field(text: &str) -> String {
+    if text.contains([',', '"', '\n']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
+pub fn csv_row(r: &TrialReport, args: &RunArgs) -> String {
+    let torques: Vec<String> = r
+        .landing_torques_frac
+        .iter()
+        .map(|t| format!("{t:.3}"))
+        .collect();
+    [
+        field(&r.scenario),
+        field(&r.gait),
+        args.randomize.map_or(String::new(), |s| s.to_string()),
+        args.substeps.map_or(String::new(), |k| k.to_string()),
+        r.success.to_string(),
+        field(&r.reason),
+        format!("{:.4}", r.distance_m),
+        format!("{:.2}", r.sim_time_s),
+        format!("{:.2}", r.wall_time_s),
+        format!("{:.2}", r.realtime_factor),
+        format!("{:.5}", r.speed_m_per_s),
+        format!("{:.2}", r.max_tilt_deg),
+        format!("{:.2}", r.body_contact_s),
+        r.min_support_legs.to_string(),
+        format!("{:.3}", r.peak_femur_torque_frac),
+        r.landings.to_string(),
+        format!("{:.3}", r.landing_p95_femur_torque_frac),
+        format!("{:.3}", r.landing_max_femur_torque_frac),
+        r.fell.to_string(),
+        r.stuck.to_string(),
+        r.overload_shutdowns.to_string(),
+        r.missed_ticks.to_string(),
+        torques.join(";"),
+        field(&format!("{} --csv-row", command(args))),
+    ]
+    .join(",")
+}
+
+/// Splits one CSV line into fields (quotes as `field` writes them).
+fn split_csv(line: &str) -> Vec<String> {
+    let mut fields = Vec::new();
+    let mut current = String::new();
+    let mut quoted = false;
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                current.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => fields.push(std::mem::take(&mut current)),
+            _ => current.push(c),
+        }
+    }
+    fields.push(current);
+    fields
+}
+
+/// What the table needs of one trial's row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Row {
+    scenario: String,
+    gait: String,
+    substeps: String,
+    success: bool,
+    speed_m_per_s: f64,
+    realtime_factor: f64,
+    body_contact_s: f64,
+    fell: bool,
+    stuck: bool,
+    overload_shutdowns: u32,
+    landing_torques_frac: Vec<f64>,
+}
+
+fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
+    let fields = split_csv(line);
+    let columns: Vec<&str> = CSV_HEADER.split(',').collect();
+    if fields.len() != columns.len() {
+        return Err(format!(
+            "{source}:{number}: {} fields, expected {} ({CSV_HEADER})",
+            fields.len(),
+            columns.len()
+        ));
+    }
+    let get = |name: &str| -> &str {
+        let i = columns.iter().position(|c| *c == name).expect("a column");
+        &fields[i]
+    };
+    let bad = |name: &str, e: &dyn std::fmt::Display| {
+        format!("{source}:{number}: column {name}: {e}: {:?}", get(name))
+    };
+    let num = |name: &str| get(name).parse::<f64>().map_err(|e| bad(name, &e));
+    let flag = |name: &str| get(name).parse::<bool>().map_err(|e| bad(name, &e));
+    let landing_torques_frac = get("landing_torques_frac")
+        .split(';')
+        .filter(|t| !t.is_empty())
+        .map(|t| {
+            t.parse::<f64>()
+                .map_err(|e| bad("landing_torques_frac", &e))
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(Row {
+        scenario: get("scenario").to_string(),
+        gait: get("gait").to_string(),
+        substeps: get("substeps").to_string(),
+        success: flag("success")?,
+        speed_m_per_s: num("speed_m_per_s")?,
+        realtime_factor: num("realtime_factor")?,
+        body_contact_s: num("body_contact_s")?,
+        fell: flag("fell")?,
+        stuck: flag("stuck")?,
+        overload_shutdowns: get("overload_shutdowns")
+            .parse()
+            .map_err(|e| bad("overload_shutdowns", &e))?,
+        landing_torques_frac,
+    })
+}
+
+/// Rows of CSV text; header lines (any number, as concatenated files
+/// have) are skipped.
+pub fn parse_rows(source: &str, text: &str) -> Result<Vec<Row>, String> {
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && *l != CSV_HEADER)
+        .map(|(i, l)| parse_row(source, i + 1, l))
+        .collect()
+}
+
+/// 95 % Wilson score interval of `successes` out of `n`.
+pub fn wilson_95(successes: u64, n: u64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let n_f = n as f64;
+    let p = successes as f64 / n_f;
+    let z2n = z * z / n_f;
+    let centre = (p + z2n / 2.0) / (1.0 + z2n);
+    let half = z * (p * (1.0 - p) / n_f + z2n / (4.0 * n_f)).sqrt() / (1.0 + z2n);
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+fn median(values: &[f64]) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let n = sorted.len();
+    if n % 2 == 1 {
+        sorted[n / 2]
+    } else {
+        (sorted[n / 2 - 1] + sorted[n / 2]) / 2.0
+    }
+}
+
+/// The Markdown table, one line per terrain, gait and step count, in the
+/// order the rows first appear.
+pub fn table(rows: &[Row]) -> String {
+    let mut groups: BTreeMap<(usize, String, String, String), Vec<&Row>> = BTreeMap::new();
+    let mut order: Vec<(String, String, String)> = Vec::new();
+    for r in rows {
+        let key = (r.scenario.clone(), r.gait.clone(), r.substeps.clone());
+        let index = order.iter().position(|k| *k == key).unwrap_or_else(|| {
+            order.push(key.clone());
+            order.len() - 1
+        });
+        groups
+            .entry((index, key.0, key.1, key.2))
+            .or_default()
+            .push(r);
+    }
+    let mut out = String::from(
+        "| scenario | gait | steps/tick | trials | success | 95 % interval | median speed cm/s | landings | landing femur torque p95 / max (of stall) | falls | body contact | stuck | overload shutdowns | median real-time factor |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for ((_, scenario, gait, substeps), group) in groups {
+        let n = group.len() as u64;
+        let successes = group.iter().filter(|r| r.success).count() as u64;
+        let (lo, hi) = wilson_95(successes, n);
+        let speeds: Vec<f64> = group.iter().map(|r| r.speed_m_per_s * 100.0).collect();
+        let rtf: Vec<f64> = group.iter().map(|r| r.realtime_factor).collect();
+        let torques: Vec<f64> = group
+            .iter()
+            .flat_map(|r| r.landing_torques_frac.iter().copied())
+            .collect();
+        let p95 = crate::landing::quantile(&torques, 0.95).unwrap_or(f64::NAN);
+        let max = crate::landing::quantile(&torques, 1.0).unwrap_or(f64::NAN);
+        let count = |f: &dyn Fn(&Row) -> bool| group.iter().filter(|r| f(r)).count();
+        let shutdowns: u32 = group.iter().map(|r| r.overload_shutdowns).sum();
+        let steps = if substeps.is_empty() {
+            "default".to_string()
+        } else {
+            substeps
+        };
+        out.push_str(&format!(
+            "| {scenario} | {gait} | {steps} | {n} | {successes}/{n} ({:.0} %) | {:.0}-{:.0} % | {:.2} | {} | {p95:.2} / {max:.2} | {} | {} | {} | {shutdowns} in {} trials | {:.1}x |\n",
+            100.0 * successes as f64 / n as f64,
+            100.0 * lo,
+            100.0 * hi,
+            median(&speeds),
+            torques.len(),
+            count(&|r| r.fell),
+            count(&|r| r.body_contact_s > 0.0),
+            count(&|r| r.stuck),
+            count(&|r| r.overload_shutdowns > 0),
+            median(&rtf),
+        ));
+    }
+    out
+}
+
+pub fn merge(paths: &[PathBuf]) -> Result<(), String> {
+    let mut rows = Vec::new();
+    for path in paths {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        rows.extend(parse_rows(&path.display().to_string(), &text)?);
+    }
+    if rows.is_empty() {
+        return Err("no trial rows in the given files".into());
+    }
+    print!("{}", table(&rows));
+    Ok(())
+}
+
+pub fn run(args: &BenchArgs, shutdown: &AtomicBool) -> Result<(), String> {
+    if args.trials == 0 {
+        return Err("--trials must be at least 1".into());
+    }
+    if !(1..=64).contains(&args.jobs) {
+        return Err(format!("--jobs must be 1 to 64, got {}", args.jobs));
+    }
+    if args.substeps == Some(0) {
+        return Err("--substeps must be at least 1".into());
+    }
+    let all = jobs(args)?;
+    if args.list {
+        for job in &all {
+            println!("{} --csv-row", command(&run_args(job, args.substeps)));
+        }
+        return Ok(());
+    }
+    let csv = open_csv(&args.csv)?;
+    let bar = indicatif::ProgressBar::new(all.len() as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} trials, {elapsed} elapsed, about {eta} left: {msg}",
+        )
+        .expect("a valid progress template"),
+    );
+    let log = |line: String| {
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+    };
+    let queue = Mutex::new(all.into_iter());
+    let csv = Mutex::new(csv);
+    let rows = Mutex::new(Vec::new());
+    let failures = Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..args.jobs {
+            scope.spawn(|| {
+                loop {
+                    let Some(job) = queue.lock().expect("queue").next() else {
+                        break;
+                    };
+                    if shutdown.load(std::sync::atomic::Ordering::Relaxed) {
+                        break;
+                    }
+                    let run = run_args(&job, args.substeps);
+                    let quiet = |_line: String| {};
+                    match run_one(&run, shutdown, &quiet) {
+                        Ok(report) => {
+                            let line = csv_row(&report, &run);
+                            let mut out = csv.lock().expect("csv");
+                            let written = writeln!(out, "{line}").and_then(|()| out.flush());
+                            if let Err(e) = written {
+                                failures
+                                    .lock()
+                                    .expect("failures")
+                                    .push(format!("{}: {e}", args.csv.display()));
+                            }
+                            match parse_row("bench", 0, &line) {
+                                Ok(row) => rows.lock().expect("rows").push(row),
+                                Err(e) => failures.lock().expect("failures").push(e),
+                            }
+                            log(format!(
+                                "{} {} seed {}: {} ({}), {:.1}x real time",
+                                job.scenario,
+                                job.gait,
+                                job.seed,
+                                if report.success { "success" } else { "failure" },
+                                report.reason,
+                                report.realtime_factor
+                            ));
+                        }
+                        Err(e) => {
+                            let message = format!(
+                                "{} {} seed {}: {e} (rerun: {})",
+                                job.scenario,
+                                job.gait,
+                                job.seed,
+                                command(&run)
+                            );
+                            log(message.clone());
+                            failures.lock().expect("failures").push(message);
+                        }
+                    }
+                    bar.inc(1);
+                    bar.set_message(format!(
+                        "last {} {} seed {}",
+                        job.scenario, job.gait, job.seed
+                    ));
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let rows = rows.into_inner().expect("rows");
+    if !rows.is_empty() {
+        print!("{}", table(&rows));
+    }
+    println!("\n(rows in {})", args.csv.display());
+    let failures = failures.into_inner().expect("failures");
+    if failures.is_empty() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{} trials could not be run:\n{}",
+            failures.len(),
+            failures.join("\n")
+        ))
+    }
+}
+
+/// The CSV file, with its header when new; rows of an earlier run are kept
+/// (appended to), so a benchmark can be resumed with other seeds.
+fn open_csv(path: &Path) -> Result<std::fs::File, String> {
+    let new = !path.exists()
+        || std::fs::metadata(path)
+            .map(|m| m.len() == 0)
+            .unwrap_or(true);
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    if new {
+        writeln!(file, "{CSV_HEADER}").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(file)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_matches_hand_values() {
+        // n = 20, z = 1.96: z^2/n = 0.19208.
+        // 20/20: centre (1 + 0.09604) / 1.19208 = 0.91944,
+        // half 1.96 * sqrt(3.8416 / 1600) / 1.19208 = 0.08056.
+        let (lo, hi) = wilson_95(20, 20);
+        assert!((lo - 0.8389).abs() < 1e-3, "{lo}");
+        assert!((hi - 1.0).abs() < 1e-9, "{hi}");
+        // 10/20: centre 0.5, half 1.96 * sqrt(0.0125 + 0.0024) / 1.19208 = 0.2007.
+        let (lo, hi) = wilson_95(10, 20);
+        assert!(
+            (lo - 0.2993).abs() < 1e-3 && (hi - 0.7007).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        // 0/20 mirrors 20/20.
+        let (lo, hi) = wilson_95(0, 20);
+        assert!(lo.abs() < 1e-9 && (hi - 0.1611).abs() < 1e-3, "{lo} {hi}");
+        assert_eq!(wilson_95(0, 0), (0.0, 1.0));
+    }
+
+    fn row(scenario: &str, success: bool, speed: f64, torques: &str) -> String {
+        format!(
+            "{scenario},adaptive,7,6,{success},\"body on the terrain for more than 2 s, at x = 0.80 m\",1.0,100,10,10.0,{speed},3.0,0.00,5,0.4,2,0.2,0.3,false,false,0,0,{torques},\"hexapod-trial run --scenario {scenario} --csv-row\""
+        )
+    }
+
+    #[test]
+    fn rows_round_trip_and_merge_into_a_table() {
+        let text = format!(
+            "{CSV_HEADER}\n{}\n{}\n{CSV_HEADER}\n{}\n",
+            row("flat", true, 0.011, "0.100;0.300"),
+            row("flat", false, 0.013, "0.200"),
+            row("incline", true, 0.010, ""),
+        );
+        let rows = parse_rows("t.csv", &text).unwrap();
+        assert_eq!(rows.len(), 3);
+        assert_eq!(rows[0].landing_torques_frac, vec![0.1, 0.3]);
+        assert!(rows[2].landing_torques_frac.is_empty());
+        let table = table(&rows);
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines.len(), 4, "{table}");
+        // flat: 1 of 2, median speed 1.2 cm/s, p95 of {0.1, 0.3, 0.2} = 0.3.
+        assert!(
+            lines[2].starts_with(
+                "| flat | adaptive | 6 | 2 | 1/2 (50 %) | 9-91 % | 1.20 | 3 | 0.30 / 0.30 |"
+            ),
+            "{}",
+            lines[2]
+        );
+        assert!(lines[3].starts_with("| incline |"), "{}", lines[3]);
+    }
+
+    #[test]
+    fn a_short_row_is_refused_with_its_line() {
+        let e = parse_rows("t.csv", "flat,adaptive,7\n").unwrap_err();
+        assert!(e.starts_with("t.csv:1: 3 fields, expected 24"), "{e}");
+    }
+}
