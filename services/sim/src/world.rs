@@ -743,4 +743,43 @@ mod tests {
         assert!(q.angle() < 1e-6);
         assert!((world.robot_mass_kg() - robot.total_mass_kg()).abs() < 1e-3);
     }
+
+    #[test]
+    fn a_calibration_error_shifts_what_the_servo_reports_and_where_it_drives() {
+        let robot = RobotModel::default();
+        let mut world = World::new(&robot, &flat(), PhysicsSettings::default());
+        let mut reference = World::new(&robot, &flat(), PhysicsSettings::default());
+        let femur = hexapod_model::legs::joint_index(
+            LegId::LM,
+            hexapod_model::kinematics::JointKind::Femur,
+        );
+        world.set_calibration_error_units(femur, 3);
+        // At rest in the same pose, the servo with the error reads 3 more.
+        let shifted = i32::from(world.read_position_units(femur));
+        let true_units = i32::from(reference.read_position_units(femur));
+        assert!(
+            (shifted - true_units - 3).abs() <= 1,
+            "{shifted} vs {true_units}"
+        );
+        // A goal goes into the register as written and is driven 3 units
+        // lower in the kinematic frame.
+        world.set_goal_units(femur, 600);
+        reference.set_goal_units(femur, 597);
+        assert_eq!(world.goal_units(femur), 600);
+        assert_eq!(world.goals_units[femur], reference.goals_units[femur]);
+    }
+
+    #[test]
+    fn the_body_centre_of_mass_moves_with_the_robot_file() {
+        let mut robot = RobotModel::default();
+        robot.body.com_offset_m = [0.01, -0.005, 0.0];
+        let world = World::new(&robot, &flat(), PhysicsSettings::default());
+        let body = &world.physics.bodies[world.handles.body];
+        let com = body.mass_properties().local_mprops.local_com;
+        assert!(
+            (com.x - 0.01).abs() < 1e-6 && (com.y + 0.005).abs() < 1e-6,
+            "{com:?}"
+        );
+        assert!((world.robot_mass_kg() - robot.total_mass_kg()).abs() < 1e-3);
+    }
 }

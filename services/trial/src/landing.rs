@@ -4,7 +4,7 @@
 //! the air for at least `MIN_AIR_TICKS` (a swing, not a contact flickering
 //! under a standing foot). Its landing torque is the largest femur torque
 //! of that leg, as a fraction of stall, over the touchdown tick and the
-//! `WINDOW_TICKS` after it (0.5 s): the leg keeps lowering until the
+//! `WINDOW_TICKS` after it (0.53 s): the leg keeps lowering until the
 //! contact detector declares the contact (a few readings later; the gear
 //! first crosses its play, so the femur takes load only then), and the
 //! body is then shifted onto the new foothold over 4 ticks. A late
@@ -16,8 +16,8 @@ use hexapod_model::legs::{LegId, NUM_LEGS, joint_index};
 
 /// Ticks in the air that make the next contact a touchdown (0.1 s).
 pub const MIN_AIR_TICKS: u32 = 3;
-/// Ticks after the touchdown whose femur torque still counts (0.5 s).
-pub const WINDOW_TICKS: u32 = 15;
+/// Ticks after the touchdown whose femur torque still counts (0.53 s).
+pub const WINDOW_TICKS: u32 = 16;
 
 pub struct Landings {
     stall_torque_nm: f64,
@@ -46,11 +46,10 @@ impl Landings {
                 / self.stall_torque_nm;
             if let Some((left, peak)) = self.open[i].as_mut() {
                 *peak = peak.max(torque_frac);
+                *left -= 1;
                 if *left == 0 {
                     self.torques_frac.push(*peak);
                     self.open[i] = None;
-                } else {
-                    *left -= 1;
                 }
             }
             if truth.foot_contact[i].get() {

@@ -67,7 +67,7 @@ impl Variant {
     /// The variant of a seed; every draw comes from it in a fixed order.
     pub fn draw(seed: u64) -> Self {
         // Mixed so that neighbouring seeds (0, 1, 2 ...) give unrelated variants.
-        let mut rng = SplitMix64::new(seed ^ 0x5EED_0F_A11_0BE5);
+        let mut rng = SplitMix64::new(seed ^ 0x0005_EED0_FA11_0BE5);
         let link_mass_scale = std::array::from_fn(|_| spread(&mut rng, LINK_MASS_SPREAD));
         let body_mass_scale = spread(&mut rng, BODY_MASS_SPREAD);
         let com_offset_m = std::array::from_fn(|_| uniform(&mut rng, -COM_OFFSET_M, COM_OFFSET_M));
