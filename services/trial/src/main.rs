@@ -323,7 +323,14 @@ pub(crate) fn run_one(
             .map_err(|e| e.to_string())?
             == Woken::Interrupted
         {
-            break Err("interrupted".to_string());
+            // A signal cut the wait short. Only SIGINT or SIGTERM stops the
+            // trial, and their flag is set within moments; any other signal
+            // (seen in benchmarks: two trials of separate processes cut
+            // short in the same second, the flag never set) is no stop.
+            std::thread::sleep(Duration::from_millis(50));
+            if shutdown.load(Ordering::Relaxed) {
+                break Err("interrupted".to_string());
+            }
         }
         let mut progressed = false;
         while let Some(truth) = truths.next().map_err(|e| e.to_string())? {
