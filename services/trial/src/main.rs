@@ -307,8 +307,8 @@ pub(crate) fn run_one(
     // stops every process it started.
     let mut processes = Supervisor::start(plan, &namespace, &log_dir)?;
     let started = Instant::now();
-    let mut judge = Judge::new(&scenario, time_limit_s, !args.bus.via_bus)
-        .end_when_stuck(args.end_when_stuck);
+    let mut judge =
+        Judge::new(&scenario, time_limit_s, !args.bus.via_bus).end_when_stuck(args.end_when_stuck);
     let mut kills = args.kill.clone();
     kills.sort_by(|a, b| a.1.total_cmp(&b.1));
     let mut jumps = judge::GoalJumps::default();
