@@ -18,12 +18,14 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-/// Plans the pentapod gait LF-RR-LM-RF-LR-RM.
+/// Plans the gait: the pentapod LF-RR-LM-RF-LR-RM, the ripple or the tripod.
 #[derive(Debug, Parser)]
 #[command(name = "hexapod-gait", version)]
 struct Args {
-    /// adaptive (contact sensing and levelling, the paper's method) or
-    /// regular (open loop, the paper's baseline).
+    /// adaptive (the paper's pentapod: contact sensing and levelling),
+    /// regular (its open-loop baseline), ripple (two legs at a time),
+    /// tripod (three), auto (chooses from the reads and the ground) or
+    /// regular-tripod (the open-loop tripod baseline).
     #[arg(long, default_value = "adaptive")]
     gait: GaitKind,
     /// Robot file whose keys override the PhantomX defaults.
@@ -93,11 +95,10 @@ fn run(args: &Args) -> Result<(), BoxError> {
             planner = Planner::new(planner.robot().clone(), config);
             calibration = None;
         }
-        let contact = match config.kind {
-            GaitKind::Adaptive => {
-                contacts.wait_for(Instant::now() + CONTACT_WAIT, |c| c.tick == state.tick)?
-            }
-            GaitKind::Regular => None,
+        let contact = if planner::senses(config.kind) {
+            contacts.wait_for(Instant::now() + CONTACT_WAIT, |c| c.tick == state.tick)?
+        } else {
+            None
         };
         if let Some(c) = calibrations.latest()? {
             if calibration.is_none() {

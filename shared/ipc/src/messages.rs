@@ -62,6 +62,17 @@ wire_enum! {
         Adaptive = 0 => "adaptive",
         /// Open loop: every foot to the nominal height (the paper's baseline).
         Regular = 1 => "regular",
+        /// Two legs in opposite corners swing at a time, each lowered until
+        /// its own contact; levelling after each pair lands.
+        Ripple = 2 => "ripple",
+        /// Three legs swing at a time (LF-LR-RM, RF-RR-LM), each lowered
+        /// until its own contact; levelling after each tripod lands.
+        Tripod = 3 => "tripod",
+        /// Pentapod, ripple or tripod, chosen from the fresh reads the servo
+        /// side delivers and how rough the ground has proven.
+        Auto = 4 => "auto",
+        /// Open-loop tripod: the baseline for the tactile one.
+        RegularTripod = 5 => "regular-tripod",
     }
 }
 

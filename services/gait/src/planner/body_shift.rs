@@ -39,11 +39,15 @@ impl Planner {
 
     /// A body move to `rotation` about, and `origin` from, the current body
     /// frame, from the feet as they stand now.
+    /// Paced gaits take as few ticks as keep the joints below
+    /// `shift_speed_fraction` of the no-load speed.
     pub(super) fn begin_shift(&self, rotation: UnitQuaternion<f64>, origin: Vector3<f64>) -> Stage {
+        let to = std::array::from_fn(|i| rotation.inverse() * (self.feet[i] - origin));
         Stage::Shift {
             feet: self.feet,
             rotation,
             origin,
+            ticks: self.shift_ticks(&self.feet, &to),
             done: 0,
         }
     }
@@ -56,9 +60,10 @@ impl Planner {
         feet: &[Vector3<f64>; NUM_LEGS],
         rotation: UnitQuaternion<f64>,
         origin: Vector3<f64>,
+        ticks: u32,
         done: u32,
     ) -> Step {
-        let s = smooth(f64::from(done + 1) / f64::from(self.config.shift_ticks));
+        let s = smooth(f64::from(done + 1) / f64::from(ticks));
         let r_s = UnitQuaternion::identity().slerp(&rotation, s);
         let o_s = origin * s;
         let moved: [Vector3<f64>; NUM_LEGS] =
@@ -74,13 +79,14 @@ impl Planner {
             return Step::to(self.finish_cycle());
         }
         self.feet = moved;
-        Step::to(if done + 1 >= self.config.shift_ticks {
+        Step::to(if done + 1 >= ticks {
             self.finish_cycle()
         } else {
             Stage::Shift {
                 feet: *feet,
                 rotation,
                 origin,
+                ticks,
                 done: done + 1,
             }
         })
@@ -137,7 +143,7 @@ mod tests {
         let stage = p.begin_shift(UnitQuaternion::identity(), origin);
         assert!(matches!(stage, Stage::Shift { done: 0, .. }));
         let last = p.config.shift_ticks - 1;
-        let step = p.shift(&feet, UnitQuaternion::identity(), origin, last);
+        let step = p.shift(&feet, UnitQuaternion::identity(), origin, last + 1, last);
         for (moved, before) in p.feet.iter().zip(&feet) {
             assert!((moved - (before - origin)).norm() < 1e-12);
         }
@@ -151,7 +157,7 @@ mod tests {
         let feet = p.feet;
         // Half a metre sideways: out of every leg's reach.
         let origin = Vector3::new(0.0, 0.5, 0.0);
-        let step = p.shift(&feet, UnitQuaternion::identity(), origin, 0);
+        let step = p.shift(&feet, UnitQuaternion::identity(), origin, 4, 0);
         assert_eq!(p.feet, feet, "feet stay where they stand");
         assert_eq!(p.clipped_shifts, 1);
         assert!(matches!(step.next, Stage::Up { .. }));

@@ -54,6 +54,16 @@ pub enum PlannerEvent {
         /// A leg could not go further (else the rest height was reached).
         at_leg_limit: bool,
     },
+    /// The feet left standing would not hold the body (its centre too near
+    /// the edge of their polygon) if the whole group lifted: `leg` swings
+    /// alone, the rest of the group after it.
+    NarrowSupport { leg: LegId, pattern: &'static str },
+    /// `auto` changed its swing groups at the end of a cycle.
+    PatternChosen {
+        pattern: &'static str,
+        reads_per_tick: u16,
+        surprise_m: f64,
+    },
     /// A foot target has no joint solution within the limits: the leg keeps
     /// its goals. `count` is the number of refusals so far.
     Unreachable {
@@ -148,6 +158,19 @@ impl fmt::Display for PlannerEvent {
                 } else {
                     ""
                 }
+            ),
+            PlannerEvent::NarrowSupport { leg, pattern } => write!(
+                f,
+                "{pattern}: the feet left standing would not hold the body; {leg} swings alone"
+            ),
+            PlannerEvent::PatternChosen {
+                pattern,
+                reads_per_tick,
+                surprise_m,
+            } => write!(
+                f,
+                "auto: {pattern} from here ({reads_per_tick} reads a tick, landings up to {:.1} cm off the expected ground)",
+                surprise_m * 100.0
             ),
             PlannerEvent::Unreachable {
                 leg,

@@ -215,7 +215,8 @@ mod tests {
         state.command_tick = 0;
         // In the middle of a walk: the first leg is lifting.
         p.stage = Stage::Up {
-            from: p.feet[0],
+            from: p.feet,
+            ticks: 3,
             done: 1,
         };
         p.angles = stance;

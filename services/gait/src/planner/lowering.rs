@@ -1,85 +1,142 @@
-//! Lowering: the swing leg goes down in small steps until the contact
-//! detector reports contact (adaptive) or it reaches its nominal stance
-//! height (regular, and any gait stepping back to the default stance, which
-//! has no calibrated detector to feel with).
+//! Lowering: each swing leg goes down until the contact detector reports
+//! its own contact (sensing gaits) or it reaches its nominal stance height
+//! (the open-loop gaits, and any gait stepping back to the default stance,
+//! which has no calibrated detector to feel with). Gaits paced by the
+//! servos' speed go down fast while the foot is far above the plane of the
+//! standing feet, and in the small steps from `fast_down_clearance_m` above
+//! it. When every swing leg stands, the body moves.
 
+use super::pattern::{self, members};
 use super::{GaitKind, Planner, PlannerEvent, Stage, Step};
 use hexapod_ipc::messages::{ContactState, NEVER};
 use hexapod_model::legs::{LegId, NUM_LEGS};
+use hexapod_model::plane::Plane;
 use nalgebra::{UnitQuaternion, Vector3};
 
 impl Planner {
-    /// One tick of lowering `leg`; contacts declared after `since_tick`
-    /// count. `calibrated`: a calibration is known (it ends steps back to
-    /// the default stance).
+    /// One tick of lowering the swing legs that have not `landed`;
+    /// contacts declared after `since_tick` count. `calibrated`: a
+    /// calibration is known (it ends steps back to the default stance).
     pub(super) fn down(
         &mut self,
         tick: u64,
-        leg: LegId,
         since_tick: u64,
+        mut landed: [bool; NUM_LEGS],
         contact: Option<&ContactState>,
         calibrated: bool,
     ) -> Step {
         let cfg = self.config;
         // Stepping back to the default stance there is no calibrated
         // detector to feel with, unless a calibration has turned up.
-        let sensing = cfg.kind == GaitKind::Adaptive && (self.to_stance.is_none() || calibrated);
-        let touched = sensing
-            && contact.is_some_and(|c| {
-                let l = &c.legs[leg.index()];
-                l.in_contact.get() && l.contact_tick != NEVER && l.contact_tick > since_tick
-            });
-        let foot = self.feet[leg.index()];
-        let nominal_z = self.stance[leg.index()].z;
-        let floor = if sensing {
-            nominal_z - cfg.max_depth_m
-        } else {
-            nominal_z
-        };
-        let landed = touched || foot.z <= floor + 1e-9;
+        let sensing = self.senses() && (self.to_stance.is_none() || calibrated);
         // No word from the contact detector this tick (it is being
-        // restarted): hold the leg rather than lower it blind.
+        // restarted): hold the legs rather than lower them blind.
         let blind = sensing && contact.is_none();
-        if blind && !landed {
-            self.blind_ticks += 1;
-            return Step::to(Stage::Down { since_tick });
+        let ground = self.standing_plane();
+        let fast = pattern::paced_by_servo_speed(cfg.kind);
+        for leg in members(&self.swing.clone()) {
+            let i = leg.index();
+            if landed[i] {
+                continue;
+            }
+            let touched = sensing
+                && contact.is_some_and(|c| {
+                    let l = &c.legs[i];
+                    l.in_contact.get() && l.contact_tick != NEVER && l.contact_tick > since_tick
+                });
+            let foot = self.feet[i];
+            let nominal_z = self.stance[i].z;
+            let floor = if sensing {
+                nominal_z - cfg.max_depth_m
+            } else {
+                nominal_z
+            };
+            let expected_z = ground.as_ref().map(|g| g.height_at(foot.x, foot.y));
+            if touched || foot.z <= floor + 1e-9 {
+                self.land(tick, leg, touched, expected_z, contact, &mut landed);
+                continue;
+            }
+            if blind {
+                self.blind_ticks += 1;
+                continue;
+            }
+            // Fast while far above the ground the standing feet expect,
+            // never past `fast_down_clearance_m` above it.
+            let fast_until = expected_z.map(|z| z + cfg.fast_down_clearance_m);
+            let next_z = match fast_until {
+                Some(until) if fast && foot.z - cfg.down_step_m > until => {
+                    (foot.z - cfg.fast_down_step_m).max(until)
+                }
+                _ => foot.z - cfg.down_step_m,
+            }
+            .max(floor);
+            let next = Vector3::new(foot.x, foot.y, next_z);
+            if self.robot.leg_geometry(leg).inverse(&next).is_ok() {
+                self.feet[i] = next;
+            } else if self.config.kind == GaitKind::Regular && self.to_stance.is_none() {
+                // The paper's open-loop pentapod asks the leveller here, as
+                // it always has.
+                return self.ask_leveller(tick);
+            } else {
+                // Out of reach below: the foothold is where the leg ends.
+                self.land(tick, leg, false, expected_z, contact, &mut landed);
+            }
         }
-        if landed {
-            self.events.push(PlannerEvent::Landed {
-                tick,
-                leg,
-                foot_z_m: foot.z,
-                touched,
-                femur_error_units: contact.map(|c| c.legs[leg.index()].femur_error_units),
-            });
-            return self.after_landing(tick, calibrated);
-        }
-        let next = Vector3::new(foot.x, foot.y, (foot.z - cfg.down_step_m).max(floor));
-        if self.robot.leg_geometry(leg).inverse(&next).is_ok() {
-            self.feet[leg.index()] = next;
-            Step::to(Stage::Down { since_tick })
-        } else if self.to_stance.is_some() {
-            Step::to(self.next_step_to_stance(tick, calibrated))
+        if members(&self.swing).all(|l| landed[l.index()]) {
+            self.after_landing(tick, calibrated)
         } else {
-            // Out of reach below: the foothold is where the leg ends. (The
-            // regular gait too asks the leveller here, as it always has.)
-            self.ask_leveller(tick)
+            Step::to(Stage::Down { since_tick, landed })
         }
     }
 
-    /// The swing leg stands: the adaptive gait asks the leveller for the
-    /// body pose over the new footholds, the regular gait moves the body a
-    /// sixth of a stride forward.
+    /// `leg` stands: logged, and how far from the expected ground it
+    /// landed goes to `auto`'s choice.
+    fn land(
+        &mut self,
+        tick: u64,
+        leg: LegId,
+        touched: bool,
+        expected_z: Option<f64>,
+        contact: Option<&ContactState>,
+        landed: &mut [bool; NUM_LEGS],
+    ) {
+        let foot = self.feet[leg.index()];
+        landed[leg.index()] = true;
+        if let Some(z) = expected_z {
+            self.chooser.observe_landing(foot.z - z);
+        }
+        self.events.push(PlannerEvent::Landed {
+            tick,
+            leg,
+            foot_z_m: foot.z,
+            touched,
+            femur_error_units: contact.map(|c| c.legs[leg.index()].femur_error_units),
+        });
+    }
+
+    /// The plane through the feet that are not swinging (body frame): the
+    /// ground a swing foot expects.
+    fn standing_plane(&self) -> Option<Plane> {
+        let standing: Vec<Vector3<f64>> = LegId::ALL
+            .iter()
+            .filter(|l| !self.swing[l.index()])
+            .map(|l| self.feet[l.index()])
+            .collect();
+        Plane::fit(&standing)
+    }
+
+    /// The swing legs stand: a sensing gait asks the leveller for the body
+    /// pose over the new footholds, an open-loop gait moves the body its
+    /// group's share of the stride forward.
     fn after_landing(&mut self, tick: u64, calibrated: bool) -> Step {
         if self.to_stance.is_some() {
             return Step::to(self.next_step_to_stance(tick, calibrated));
         }
-        match self.config.kind {
-            GaitKind::Adaptive => self.ask_leveller(tick),
-            GaitKind::Regular => Step::to(self.begin_shift(
-                UnitQuaternion::identity(),
-                Vector3::new(self.config.stride_m / NUM_LEGS as f64, 0.0, 0.0),
-            )),
+        if self.senses() {
+            self.ask_leveller(tick)
+        } else {
+            let share = self.config.stride_m / self.pattern.groups().len() as f64;
+            Step::to(self.begin_shift(UnitQuaternion::identity(), Vector3::new(share, 0.0, 0.0)))
         }
     }
 }
@@ -89,9 +146,12 @@ mod tests {
     use super::super::test_support::*;
     use super::super::*;
 
+    const NONE: [bool; NUM_LEGS] = [false; NUM_LEGS];
+
     fn lowering(kind: GaitKind, lifted_m: f64) -> (Planner, LegId) {
         let mut p = Planner::new(RobotModel::default(), GaitConfig::new(kind));
-        let leg = p.swing_leg();
+        let leg = LegId::GAIT_ORDER[0];
+        p.swing = pattern::set_of(&[leg]);
         p.feet[leg.index()].z += lifted_m;
         (p, leg)
     }
@@ -100,15 +160,33 @@ mod tests {
     fn lowering_goes_on_until_a_contact_newer_than_the_phase() {
         let (mut p, leg) = lowering(GaitKind::Adaptive, 0.02);
         let z = p.feet[leg.index()].z;
-        // No contact: one step down.
-        let step = p.down(11, leg, 10, Some(&contact(11, None)), true);
-        assert_eq!(step.next, Stage::Down { since_tick: 10 });
+        // No contact, 2 cm above the plane of the standing feet: fast, but
+        // only to 1 cm above it.
+        let step = p.down(11, 10, NONE, Some(&contact(11, None)), true);
+        assert_eq!(
+            step.next,
+            Stage::Down {
+                since_tick: 10,
+                landed: NONE
+            }
+        );
+        let clearance = p.config.fast_down_clearance_m;
+        assert!((p.feet[leg.index()].z - (z - 0.02 + clearance)).abs() < 1e-12);
+        // From there in small steps.
+        let z = p.feet[leg.index()].z;
+        p.down(11, 10, NONE, Some(&contact(11, None)), true);
         assert!((p.feet[leg.index()].z - (z - p.config.down_step_m)).abs() < 1e-12);
         // A contact from before this down phase does not count.
-        let step = p.down(12, leg, 10, Some(&contact(9, Some(leg))), true);
-        assert_eq!(step.next, Stage::Down { since_tick: 10 });
+        let step = p.down(12, 10, NONE, Some(&contact(9, Some(leg))), true);
+        assert_eq!(
+            step.next,
+            Stage::Down {
+                since_tick: 10,
+                landed: NONE
+            }
+        );
         // A new one lands the leg and asks the leveller.
-        let step = p.down(13, leg, 10, Some(&contact(13, Some(leg))), true);
+        let step = p.down(13, 10, NONE, Some(&contact(13, Some(leg))), true);
         let request = step.level_request.expect("a levelling request");
         assert_eq!(
             step.next,
@@ -131,8 +209,14 @@ mod tests {
     fn without_a_contact_state_the_leg_is_held() {
         let (mut p, leg) = lowering(GaitKind::Adaptive, 0.02);
         let before = p.feet[leg.index()];
-        let step = p.down(11, leg, 10, None, true);
-        assert_eq!(step.next, Stage::Down { since_tick: 10 });
+        let step = p.down(11, 10, NONE, None, true);
+        assert_eq!(
+            step.next,
+            Stage::Down {
+                since_tick: 10,
+                landed: NONE
+            }
+        );
         assert_eq!(p.feet[leg.index()], before);
         assert_eq!(p.blind_ticks, 1);
     }
@@ -142,7 +226,7 @@ mod tests {
         let (mut p, leg) = lowering(GaitKind::Adaptive, 0.0);
         let deepest = p.stance[leg.index()].z - p.config.max_depth_m;
         p.feet[leg.index()].z = deepest;
-        let step = p.down(20, leg, 10, Some(&contact(20, None)), true);
+        let step = p.down(20, 10, NONE, Some(&contact(20, None)), true);
         assert!(step.level_request.is_some());
         assert!(matches!(
             p.events[..],
@@ -155,13 +239,19 @@ mod tests {
         let (mut p, leg) = lowering(GaitKind::Regular, 0.002);
         let nominal = p.stance[leg.index()].z;
         // Contact reports are ignored: it goes down to the nominal height.
-        let step = p.down(11, leg, 10, Some(&contact(11, Some(leg))), true);
-        assert_eq!(step.next, Stage::Down { since_tick: 10 });
+        let step = p.down(11, 10, NONE, Some(&contact(11, Some(leg))), true);
+        assert_eq!(
+            step.next,
+            Stage::Down {
+                since_tick: 10,
+                landed: NONE
+            }
+        );
         assert!(
             (p.feet[leg.index()].z - nominal).abs() < 1e-12,
             "clamped at nominal"
         );
-        let step = p.down(12, leg, 10, None, true);
+        let step = p.down(12, 10, NONE, None, true);
         assert!(step.level_request.is_none());
         match step.next {
             Stage::Shift {
@@ -185,10 +275,16 @@ mod tests {
         uncalibrated.calibrated = false.into();
         // A contact report counts for nothing, the leg stops at its nominal
         // height, and the next leg steps back (no levelling request).
-        let step = p.down(11, leg, 10, Some(&uncalibrated), false);
-        assert_eq!(step.next, Stage::Down { since_tick: 10 });
+        let step = p.down(11, 10, NONE, Some(&uncalibrated), false);
+        assert_eq!(
+            step.next,
+            Stage::Down {
+                since_tick: 10,
+                landed: NONE
+            }
+        );
         assert!((p.feet[leg.index()].z - nominal).abs() < 1e-12);
-        let step = p.down(12, leg, 10, Some(&uncalibrated), false);
+        let step = p.down(12, 10, NONE, Some(&uncalibrated), false);
         assert!(step.level_request.is_none());
         assert!(matches!(step.next, Stage::Up { done: 0, .. }));
         assert_eq!(p.swing_leg(), LegId::RM);
@@ -198,7 +294,7 @@ mod tests {
     fn stepping_back_with_a_calibration_turned_up_feels_for_the_ground_again() {
         let (mut p, leg) = lowering(GaitKind::Adaptive, 0.02);
         p.to_stance = Some([false; NUM_LEGS]);
-        let step = p.down(11, leg, 10, Some(&contact(11, Some(leg))), true);
+        let step = p.down(11, 10, NONE, Some(&contact(11, Some(leg))), true);
         assert!(matches!(
             p.events[..],
             [

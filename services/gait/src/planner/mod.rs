@@ -22,10 +22,13 @@
 //! - `resume`: a restarted planner picking up from the goals in force, and
 //!   the steps back to the default stance when there is no calibration.
 
+mod auto;
 mod body_shift;
 mod events;
 mod health;
 mod lowering;
+mod pace;
+mod pattern;
 mod resume;
 mod standing;
 mod swing;
@@ -34,6 +37,9 @@ mod test_support;
 
 pub use events::PlannerEvent;
 pub use health::HealthFault;
+pub use pattern::{Pattern, senses};
+
+use pattern::{LegSet, members, set_of};
 
 use hexapod_ipc::messages::{
     BodyTarget, ContactCalibration, ContactState, GaitKind, GaitMode, GaitState, LegPhase,
@@ -55,6 +61,20 @@ pub struct GaitConfig {
     pub forward_ticks: u32,
     /// Lowering per tick while feeling for the ground.
     pub down_step_m: f64,
+    /// Lowering per tick while the foot is far above the plane of the
+    /// standing feet (gaits paced by the servos' speed).
+    pub fast_down_step_m: f64,
+    /// Fast lowering ends this far above that plane; the small steps take
+    /// over from there.
+    pub fast_down_clearance_m: f64,
+    /// Swing moves of the gaits paced by the servos' speed go no faster, at
+    /// any joint, than this fraction of the no-load speed (59 rpm).
+    pub swing_speed_fraction: f64,
+    /// Body shifts likewise: the standing legs carry the body, and a servo
+    /// near its no-load speed has little torque left (`tau = stall (d - w / w0)`).
+    pub shift_speed_fraction: f64,
+    /// Fewest ticks of any paced move.
+    pub min_move_ticks: u32,
     /// Lowest a foot may go below its nominal stance height.
     pub max_depth_m: f64,
     pub shift_ticks: u32,
@@ -80,6 +100,11 @@ impl GaitConfig {
             up_ticks: 3,
             forward_ticks: 4,
             down_step_m: 0.0025,
+            fast_down_step_m: 0.01,
+            fast_down_clearance_m: 0.01,
+            swing_speed_fraction: 0.85,
+            shift_speed_fraction: 0.5,
+            min_move_ticks: 2,
             max_depth_m: 0.05,
             shift_ticks: 4,
             startup_speed_rad_s: 0.8,
@@ -106,16 +131,22 @@ enum Stage {
     Calibrate {
         since_tick: u64,
     },
+    /// The swing legs lift over `ticks` from the feet `from`.
     Up {
-        from: Vector3<f64>,
+        from: [Vector3<f64>; NUM_LEGS],
+        ticks: u32,
         done: u32,
     },
     Forward {
-        from: Vector3<f64>,
+        from: [Vector3<f64>; NUM_LEGS],
+        ticks: u32,
         done: u32,
     },
+    /// The swing legs go down, each until its own contact; `landed`: those
+    /// that have.
     Down {
         since_tick: u64,
+        landed: LegSet,
     },
     AwaitLevel {
         request_id: u64,
@@ -125,6 +156,7 @@ enum Stage {
         feet: [Vector3<f64>; NUM_LEGS],
         rotation: UnitQuaternion<f64>,
         origin: Vector3<f64>,
+        ticks: u32,
         done: u32,
     },
     /// Walking stopped for the servos' health: the body goes down until
@@ -188,10 +220,23 @@ pub struct Planner {
     config: GaitConfig,
     stance: [Vector3<f64>; NUM_LEGS],
     feet: [Vector3<f64>; NUM_LEGS],
-    /// Foothold of the swing leg at lift-off (for its commanded elevation).
-    liftoff: Vector3<f64>,
+    /// Footholds at lift-off (for the swing legs' commanded elevation).
+    liftoff: [Vector3<f64>; NUM_LEGS],
     angles: [f64; NUM_JOINTS],
     stage: Stage,
+    /// The swing groups in use (auto changes them between cycles).
+    pattern: Pattern,
+    /// The group of `pattern` in its swing (or next to swing).
+    group_pos: usize,
+    /// Legs of that group that have not swung yet (a group whose support
+    /// would not hold the body swings one leg at a time).
+    pending: LegSet,
+    /// The legs in the air, or about to lift, this cycle.
+    swing: LegSet,
+    /// What `auto` chooses from.
+    chooser: auto::Chooser,
+    /// Position in `LegId::GAIT_ORDER` of the leg last stepped back to its
+    /// stance point (or resumed with): the steps back go on from there.
     order_pos: usize,
     /// Resumed without a calibration: the legs step back to the default
     /// stance (no sensing, no levelling) before calibrating; the legs that
@@ -219,9 +264,14 @@ impl Planner {
             config,
             stance,
             feet: stance,
-            liftoff: Vector3::zeros(),
+            liftoff: stance,
             angles: [0.0; NUM_JOINTS],
             stage: Stage::Fresh,
+            pattern: Pattern::of(config.kind),
+            group_pos: 0,
+            pending: [false; NUM_LEGS],
+            swing: [false; NUM_LEGS],
+            chooser: auto::Chooser::default(),
             order_pos: 0,
             to_stance: None,
             steps: 0,
@@ -234,8 +284,15 @@ impl Planner {
         }
     }
 
+    /// The first of the swing legs (the only one of a pentapod).
+    #[cfg(test)]
     fn swing_leg(&self) -> LegId {
-        LegId::GAIT_ORDER[self.order_pos]
+        members(&self.swing).next().unwrap_or(LegId::LF)
+    }
+
+    /// Whether this gait feels for the ground and levels.
+    fn senses(&self) -> bool {
+        pattern::senses(self.config.kind)
     }
 
     pub fn robot(&self) -> &RobotModel {
@@ -256,7 +313,6 @@ impl Planner {
         target: Option<&BodyTarget>,
     ) -> Output {
         let tick = state.tick;
-        let leg = self.swing_leg();
         // Whether the contact detector has a calibration: its own word when
         // it speaks (it may have restarted without one), else whether its
         // calibration message is here.
@@ -264,7 +320,7 @@ impl Planner {
             Some(c) => c.calibrated.get(),
             None => calibration.is_some(),
         };
-        let lost_calibration = self.config.kind == GaitKind::Adaptive
+        let lost_calibration = self.senses()
             && self.to_stance.is_none()
             && contact.is_some_and(|c| !c.calibrated.get());
         // A servo's health stops the walk from any stage with the feet
@@ -294,9 +350,11 @@ impl Planner {
             // A new leg cycle, every foot down, and the detector has no
             // calibration: back to the default stance to calibrate there.
             Stage::Up { done: 0, .. } if lost_calibration => self.recalibrate(tick),
-            Stage::Up { from, done } => self.up(leg, from, done),
-            Stage::Forward { from, done } => self.forward(tick, leg, from, done),
-            Stage::Down { since_tick } => self.down(tick, leg, since_tick, contact, calibrated),
+            Stage::Up { from, ticks, done } => self.up(&from, ticks, done),
+            Stage::Forward { from, ticks, done } => self.forward(tick, &from, ticks, done),
+            Stage::Down { since_tick, landed } => {
+                self.down(tick, since_tick, landed, contact, calibrated)
+            }
             Stage::AwaitLevel { request_id, waited } => {
                 self.await_level(request_id, waited, target)
             }
@@ -304,11 +362,18 @@ impl Planner {
                 feet,
                 rotation,
                 origin,
+                ticks,
                 done,
-            } => self.shift(&feet, rotation, origin, done),
+            } => self.shift(&feet, rotation, origin, ticks, done),
             Stage::Resting { settled } => self.rest(tick, settled),
         };
         self.stage = step.next;
+        if matches!(
+            self.stage,
+            Stage::Up { .. } | Stage::Forward { .. } | Stage::Down { .. }
+        ) {
+            self.chooser.observe_reads(state.reads_this_tick);
+        }
         let mode = match step.goals {
             Goals::FromFeet => {
                 self.solve_feet();
@@ -343,21 +408,85 @@ impl Planner {
         self.unreachable += 1;
     }
 
-    /// The swing leg's cycle starts from where its foot is.
+    /// The next swing starts from where the feet are: the legs of the
+    /// group in turn that have not swung yet, all of them if the feet left
+    /// standing hold the body (its centre at least `MIN_SUPPORT_MARGIN_M`
+    /// inside their polygon), else only the first.
     fn begin_up(&mut self) -> Stage {
-        let leg = self.swing_leg();
-        self.liftoff = self.feet[leg.index()];
+        if !self.pending.contains(&true) {
+            self.pending = set_of(self.pattern.groups()[self.group_pos]);
+        }
+        let mut swing = self.pending;
+        if members(&swing).count() > 1
+            && pattern::support_margin_m(&self.feet, &swing) < MIN_SUPPORT_MARGIN_M
+        {
+            let first = members(&swing).next().expect("a pending leg");
+            swing = set_of(&[first]);
+            self.events.push(PlannerEvent::NarrowSupport {
+                leg: first,
+                pattern: self.pattern.label(),
+            });
+        }
+        self.swing = swing;
+        self.liftoff = self.feet;
+        let lift = Vector3::new(0.0, 0.0, self.config.lift_m);
+        let to = std::array::from_fn(|i| self.feet[i] + lift);
+        let ticks = self.swing_ticks(&self.feet, &to, self.config.up_ticks);
         Stage::Up {
-            from: self.feet[leg.index()],
+            from: self.feet,
+            ticks,
             done: 0,
         }
     }
 
-    /// A leg cycle is complete: the next leg in the gait order swings.
+    /// The swing legs stand again: the rest of their group swings next, or
+    /// the next group (and at a cycle's end `auto` chooses its pattern).
     fn finish_cycle(&mut self) -> Stage {
         self.steps += 1;
-        self.order_pos = (self.order_pos + 1) % NUM_LEGS;
+        for leg in members(&self.swing.clone()) {
+            self.pending[leg.index()] = false;
+        }
+        if !self.pending.contains(&true) {
+            self.group_pos = (self.group_pos + 1) % self.pattern.groups().len();
+            if self.group_pos == 0 && self.config.kind == GaitKind::Auto {
+                let chosen = self.chooser.choose();
+                if chosen != self.pattern {
+                    self.events.push(PlannerEvent::PatternChosen {
+                        pattern: chosen.label(),
+                        reads_per_tick: self.chooser.reads_per_tick(),
+                        surprise_m: self.chooser.surprise_m(),
+                    });
+                    self.pattern = chosen;
+                }
+            }
+        }
         self.begin_up()
+    }
+
+    /// Starts the walk over with the gait's first group (after a
+    /// calibration in the default stance).
+    fn restart_pattern(&mut self) -> Stage {
+        self.pattern = Pattern::of(self.config.kind);
+        self.group_pos = 0;
+        self.pending = [false; NUM_LEGS];
+        self.begin_up()
+    }
+
+    /// `leg` swings next, alone (resume and the steps back to the stance),
+    /// and the group after its own follows.
+    fn begin_up_alone(&mut self, leg: LegId) -> Stage {
+        self.group_pos = self.group_of(leg);
+        self.pending = set_of(&[leg]);
+        self.begin_up()
+    }
+
+    /// The group of the pattern in use that holds `leg`.
+    fn group_of(&self, leg: LegId) -> usize {
+        self.pattern
+            .groups()
+            .iter()
+            .position(|g| g.contains(&leg))
+            .expect("every leg is in a group")
     }
 
     /// Sends the footholds to the leveller and waits for its answer.
@@ -427,16 +556,32 @@ impl Planner {
         femurs
     }
 
-    /// Walking: the swing leg's femur first, its tibia and coxa, then the rest.
+    /// Walking: the swing legs' femurs first (their tactile sense), then
+    /// a lone swing leg's tibia and coxa (the pentapod's list as it was),
+    /// then the other femurs, then the swing legs' other joints.
     fn swing_reads(&self) -> Vec<u8> {
-        let leg = self.swing_leg();
-        let mut reads = vec![
-            joint_index(leg, JointKind::Femur) as u8,
-            joint_index(leg, JointKind::Tibia) as u8,
-            joint_index(leg, JointKind::Coxa) as u8,
-        ];
-        for other in LegId::ALL.iter().filter(|&&l| l != leg) {
-            reads.push(joint_index(*other, JointKind::Femur) as u8);
+        let swing: Vec<LegId> = members(&self.swing).collect();
+        let mut reads: Vec<u8> = swing
+            .iter()
+            .map(|&l| joint_index(l, JointKind::Femur) as u8)
+            .collect();
+        let others = |reads: &mut Vec<u8>| {
+            for l in LegId::ALL.iter().filter(|l| !self.swing[l.index()]) {
+                reads.push(joint_index(*l, JointKind::Femur) as u8);
+            }
+        };
+        let rest = |reads: &mut Vec<u8>| {
+            for &l in &swing {
+                reads.push(joint_index(l, JointKind::Tibia) as u8);
+                reads.push(joint_index(l, JointKind::Coxa) as u8);
+            }
+        };
+        if swing.len() == 1 {
+            rest(&mut reads);
+            others(&mut reads);
+        } else {
+            others(&mut reads);
+            rest(&mut reads);
         }
         reads
     }
@@ -459,7 +604,6 @@ impl Planner {
             reads.insert(0, relief.joint as u8);
         }
         let relax_mask = self.relax_mask();
-        let leg = self.swing_leg();
         let mut phases = [LegPhase::Stance; NUM_LEGS];
         let active = match self.stage {
             Stage::Up { .. } => Some(LegPhase::Up),
@@ -468,16 +612,23 @@ impl Planner {
             Stage::AwaitLevel { .. } | Stage::Shift { .. } => Some(LegPhase::BodyShift),
             _ => None,
         };
-        if let Some(phase) = active {
-            phases[leg.index()] = phase;
-        }
         let mut elevation = [0.0f32; NUM_LEGS];
-        if matches!(
-            active,
-            Some(LegPhase::Up | LegPhase::Forward | LegPhase::Down)
-        ) {
-            elevation[leg.index()] = (self.feet[leg.index()].z - self.liftoff.z) as f32;
+        let landed = match &self.stage {
+            Stage::Down { landed, .. } => *landed,
+            _ => [false; NUM_LEGS],
+        };
+        if let Some(phase) = active {
+            for leg in members(&self.swing) {
+                let i = leg.index();
+                // A swing leg that has landed stands while the others of
+                // its group go on down.
+                phases[i] = if landed[i] { LegPhase::Stance } else { phase };
+                if matches!(phase, LegPhase::Up | LegPhase::Forward | LegPhase::Down) {
+                    elevation[i] = (self.feet[i].z - self.liftoff[i].z) as f32;
+                }
+            }
         }
+        let active_leg = members(&self.swing).next().filter(|_| active.is_some());
         Output {
             goals_rad: std::array::from_fn(|j| self.angles[j] as f32),
             reads,
@@ -486,7 +637,7 @@ impl Planner {
                 steps: self.steps,
                 leg_elevation_m: elevation,
                 phases: phases.map(Into::into),
-                active_leg: if active.is_some() { leg as u8 } else { 255 },
+                active_leg: active_leg.map_or(255, |l| l as u8),
                 mode: mode.into(),
                 gait: self.config.kind.into(),
             },
@@ -496,6 +647,11 @@ impl Planner {
         }
     }
 }
+
+/// The body's centre must be this far inside the support polygon of the
+/// feet left standing for a whole group to lift (the default stance gives
+/// a tripod 8 cm).
+const MIN_SUPPORT_MARGIN_M: f64 = 0.03;
 
 /// Smoothstep: zero speed at both ends of a move.
 fn smooth(s: f64) -> f64 {
@@ -581,13 +737,15 @@ mod tests {
             ]
         );
         let r = request.expect("a levelling request after landing");
-        // LF landed forward of its stance by half a stride, 8 steps below its lifted height.
+        // LF landed forward of its stance by half a stride. Of its 8 ticks
+        // down, the first only turned the swing into lowering, 4 went fast
+        // to 1 cm above the plane of the standing feet, then 3 small steps.
         let lf = r.feet_body_m[0];
         let expect = robot.stance_foot(LegId::LF)
             + Vector3::new(
                 config.stride_m / 2.0,
                 0.0,
-                config.lift_m - 8.0 * config.down_step_m,
+                config.fast_down_clearance_m - 3.0 * config.down_step_m,
             );
         assert!(
             (f64::from(lf[0]) - expect.x).abs() < 1e-3

@@ -6,7 +6,7 @@
 //! A walk whose contact detector says it has no calibration (it restarted
 //! without one) steps back the same way at its next leg cycle.
 
-use super::{GaitKind, Goals, Planner, PlannerEvent, Stage, Step};
+use super::{Goals, Planner, PlannerEvent, Stage, Step};
 use hexapod_ipc::messages::ServoState;
 use hexapod_model::ax12;
 use hexapod_model::legs::{LegId, NUM_JOINTS, NUM_LEGS};
@@ -35,7 +35,8 @@ impl Planner {
             let angles = [self.angles[i], self.angles[i + 1], self.angles[i + 2]];
             self.feet[leg.index()] = self.robot.leg_geometry(leg).forward(&angles);
         }
-        let (highest, height) = self.highest_foot();
+        let lifted = self.lifted_feet();
+        let (highest, height) = lifted.first().copied().unwrap_or((LegId::LF, 0.0));
         let rearmost = LegId::ALL
             .iter()
             .copied()
@@ -51,7 +52,10 @@ impl Planner {
             .iter()
             .position(|&l| l == leg)
             .unwrap_or(0);
-        let to_stance = self.config.kind == GaitKind::Adaptive && !calibrated;
+        // The group after the leg's own swings next.
+        self.group_pos = self.group_of(leg);
+        self.pending = [false; NUM_LEGS];
+        let to_stance = self.senses() && !calibrated;
         if to_stance {
             self.to_stance = Some([false; NUM_LEGS]);
         }
@@ -62,14 +66,21 @@ impl Planner {
             steps_back: to_stance,
         });
         let next = if swinging {
-            // Finish that leg's step first.
-            self.liftoff = self.feet[leg.index()] - Vector3::new(0.0, 0.0, height);
+            // Finish the lifted legs' step first.
+            self.swing = [false; NUM_LEGS];
+            self.liftoff = self.feet;
+            for &(l, h) in &lifted {
+                self.swing[l.index()] = true;
+                self.liftoff[l.index()] -= Vector3::new(0.0, 0.0, h);
+            }
             Stage::Down {
                 since_tick: state.tick,
+                landed: [false; NUM_LEGS],
             }
         } else if to_stance {
             self.next_step_to_stance(state.tick, calibrated)
         } else {
+            // Its group swings.
             self.begin_up()
         };
         Step {
@@ -78,14 +89,38 @@ impl Planner {
         }
     }
 
-    /// The foot highest above the plane of the other five, and its height.
-    fn highest_foot(&self) -> (LegId, f64) {
+    /// The feet in the air, highest first, with their height above the
+    /// plane of the others: the highest foot above the plane of the other
+    /// five, while it is more than `LIFTED_M` up, then the highest of the
+    /// rest above the plane of theirs (a tripod has three in the air).
+    /// Always the highest foot first, lifted or not.
+    fn lifted_feet(&self) -> Vec<(LegId, f64)> {
+        let first = self.highest_foot(&[]);
+        let mut lifted = vec![first];
+        if first.1 <= LIFTED_M {
+            return lifted;
+        }
+        while lifted.len() < 3 {
+            let out: Vec<LegId> = lifted.iter().map(|&(l, _)| l).collect();
+            let next = self.highest_foot(&out);
+            if next.1 <= LIFTED_M {
+                break;
+            }
+            lifted.push(next);
+        }
+        lifted
+    }
+
+    /// The foot not in `out` highest above the plane of the others not in
+    /// `out`, and its height.
+    fn highest_foot(&self, out: &[LegId]) -> (LegId, f64) {
         LegId::ALL
             .iter()
+            .filter(|l| !out.contains(l))
             .map(|&leg| {
                 let others: Vec<Vector3<f64>> = LegId::ALL
                     .iter()
-                    .filter(|&&l| l != leg)
+                    .filter(|&&l| l != leg && !out.contains(&l))
                     .map(|l| self.feet[l.index()])
                     .collect();
                 let height = Plane::fit(&others).map_or(0.0, |p| {
@@ -119,7 +154,9 @@ impl Planner {
         if calibrated {
             self.to_stance = None;
             self.events.push(PlannerEvent::CalibrationFound { tick });
-            self.order_pos = (self.order_pos + 1) % NUM_LEGS;
+            self.pending = [false; NUM_LEGS];
+            let own = self.group_of(LegId::GAIT_ORDER[self.order_pos]);
+            self.group_pos = (own + 1) % self.pattern.groups().len();
             return self.begin_up();
         }
         let mut stepped = self.to_stance.unwrap_or([true; NUM_LEGS]);
@@ -131,7 +168,7 @@ impl Planner {
                 stepped[leg.index()] = true;
                 self.to_stance = Some(stepped);
                 self.order_pos = pos;
-                return self.begin_up();
+                return self.begin_up_alone(leg);
             }
         }
         self.to_stance = None;

@@ -1,7 +1,7 @@
 //! Standing: the stand-up from whatever posture the servos report, and the
 //! calibration of the contact detector (paper eq. 1) in the default stance.
 
-use super::{GaitKind, Goals, Planner, PlannerEvent, Stage, Step, smooth};
+use super::{Goals, Planner, PlannerEvent, Stage, Step, smooth};
 use hexapod_ipc::messages::{ContactCalibration, NEVER, ServoState};
 use hexapod_model::TICK_S;
 use hexapod_model::ax12;
@@ -70,12 +70,11 @@ impl Planner {
     /// All six feet stand at their default stance: the adaptive gait asks for
     /// a calibration here (the only place it does), the regular gait walks.
     pub(super) fn in_default_stance(&mut self, tick: u64) -> Stage {
-        match self.config.kind {
-            GaitKind::Adaptive => {
-                self.events.push(PlannerEvent::Calibrating { tick });
-                Stage::Calibrate { since_tick: tick }
-            }
-            GaitKind::Regular => self.begin_up(),
+        if self.senses() {
+            self.events.push(PlannerEvent::Calibrating { tick });
+            Stage::Calibrate { since_tick: tick }
+        } else {
+            self.restart_pattern()
         }
     }
 
@@ -93,7 +92,7 @@ impl Planner {
                     tick,
                     mean_error_units: c.mean_error_units,
                 });
-                Step::to(self.begin_up())
+                Step::to(self.restart_pattern())
             }
             None => Step::to(Stage::Calibrate { since_tick }),
         }

@@ -2,55 +2,84 @@
 //! height to its stance point plus half a stride (or to its stance point
 //! itself while stepping back to the default stance).
 
+use super::pattern::{self, members};
 use super::{Planner, Stage, Step, smooth};
-use hexapod_model::legs::LegId;
+use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::Vector3;
 
 impl Planner {
-    /// Lifts the swing leg `lift_m` above `from` over `up_ticks`.
-    pub(super) fn up(&mut self, leg: LegId, from: Vector3<f64>, done: u32) -> Step {
+    /// Lifts the swing legs `lift_m` above the feet `from` over `ticks`.
+    pub(super) fn up(&mut self, from: &[Vector3<f64>; NUM_LEGS], ticks: u32, done: u32) -> Step {
         let cfg = self.config;
-        let s = smooth(f64::from(done + 1) / f64::from(cfg.up_ticks));
-        self.move_swing_foot(leg, from + Vector3::new(0.0, 0.0, cfg.lift_m * s));
-        Step::to(if done + 1 >= cfg.up_ticks {
+        let s = smooth(f64::from(done + 1) / f64::from(ticks));
+        for leg in members(&self.swing.clone()) {
+            let i = leg.index();
+            self.move_swing_foot(leg, from[i] + Vector3::new(0.0, 0.0, cfg.lift_m * s));
+        }
+        Step::to(if done + 1 >= ticks {
+            let top = self.feet;
+            let aims = std::array::from_fn(|i| {
+                let aim = self.swing_aim(LegId::ALL[i]);
+                Vector3::new(aim.x, aim.y, top[i].z)
+            });
             Stage::Forward {
-                from: self.feet[leg.index()],
+                from: top,
+                ticks: self.swing_ticks(&top, &aims, cfg.forward_ticks),
                 done: 0,
             }
         } else {
             Stage::Up {
-                from,
+                from: *from,
+                ticks,
                 done: done + 1,
             }
         })
     }
 
-    /// Moves the lifted leg to its aim over `forward_ticks`, keeping its
-    /// height; then it is lowered from `tick` on.
-    pub(super) fn forward(&mut self, tick: u64, leg: LegId, from: Vector3<f64>, done: u32) -> Step {
-        let cfg = self.config;
-        let s = smooth(f64::from(done + 1) / f64::from(cfg.forward_ticks));
-        let aim = self.swing_aim(leg);
-        let to = Vector3::new(aim.x, aim.y, from.z);
-        self.move_swing_foot(leg, from + (to - from) * s);
-        Step::to(if done + 1 >= cfg.forward_ticks {
-            Stage::Down { since_tick: tick }
+    /// Moves the lifted legs to their aims over `ticks`, keeping their
+    /// height; then they are lowered from `tick` on.
+    pub(super) fn forward(
+        &mut self,
+        tick: u64,
+        from: &[Vector3<f64>; NUM_LEGS],
+        ticks: u32,
+        done: u32,
+    ) -> Step {
+        let s = smooth(f64::from(done + 1) / f64::from(ticks));
+        for leg in members(&self.swing.clone()) {
+            let i = leg.index();
+            let aim = self.swing_aim(leg);
+            let to = Vector3::new(aim.x, aim.y, from[i].z);
+            self.move_swing_foot(leg, from[i] + (to - from[i]) * s);
+        }
+        Step::to(if done + 1 >= ticks {
+            Stage::Down {
+                since_tick: tick,
+                landed: [false; NUM_LEGS],
+            }
         } else {
             Stage::Forward {
-                from,
+                from: *from,
+                ticks,
                 done: done + 1,
             }
         })
     }
 
-    /// Where the swing leg's foot goes (only its x and y count).
+    /// Where a swing leg's foot goes (only its x and y count): its stance
+    /// point while stepping back to the stance, else the pattern's aim
+    /// ahead of it (half a stride for the open-loop gaits).
     fn swing_aim(&self, leg: LegId) -> Vector3<f64> {
         let stance = self.stance[leg.index()];
         if self.to_stance.is_some() {
-            stance
-        } else {
-            stance + Vector3::new(self.config.stride_m / 2.0, 0.0, 0.0)
+            return stance;
         }
+        let ahead = if pattern::senses(self.config.kind) {
+            self.pattern.aim_m(self.config.stride_m)
+        } else {
+            self.config.stride_m / 2.0
+        };
+        stance + Vector3::new(ahead, 0.0, 0.0)
     }
 }
 
@@ -62,43 +91,110 @@ mod tests {
         Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive))
     }
 
+    fn swinging(p: &mut Planner, legs: &[LegId]) {
+        p.swing = pattern::set_of(legs);
+    }
+
     #[test]
     fn up_lifts_the_foot_and_then_swings_it_forward() {
         let mut p = planner();
+        swinging(&mut p, &[LegId::LF]);
         let config = p.config;
-        let from = p.stance[LegId::LF.index()];
-        let step = p.up(LegId::LF, from, 0);
-        assert_eq!(step.next, Stage::Up { from, done: 1 });
-        assert!(p.feet[0].z > from.z && p.feet[0].z < from.z + config.lift_m);
-        let step = p.up(LegId::LF, from, config.up_ticks - 1);
-        let top = from + Vector3::new(0.0, 0.0, config.lift_m);
+        let from = p.feet;
+        let step = p.up(&from, 3, 0);
+        assert_eq!(
+            step.next,
+            Stage::Up {
+                from,
+                ticks: 3,
+                done: 1
+            }
+        );
+        assert!(p.feet[0].z > from[0].z && p.feet[0].z < from[0].z + config.lift_m);
+        // The others stay down.
+        assert_eq!(p.feet[1], from[1]);
+        let step = p.up(&from, 3, 2);
+        let top = from[0] + Vector3::new(0.0, 0.0, config.lift_m);
         assert!((p.feet[0] - top).norm() < 1e-9);
-        assert_eq!(step.next, Stage::Forward { from: top, done: 0 });
+        match step.next {
+            Stage::Forward { from, ticks, done } => {
+                assert_eq!(from[0], p.feet[0]);
+                assert_eq!(done, 0);
+                // Paced by the servos: a 6 cm swing takes a few ticks.
+                assert!((2..=6).contains(&ticks), "{ticks}");
+            }
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]
     fn forward_reaches_half_a_stride_ahead_of_the_stance_then_lowers() {
         let mut p = planner();
+        swinging(&mut p, &[LegId::RR]);
         let config = p.config;
-        let from = p.stance[LegId::RR.index()] + Vector3::new(-0.04, 0.0, 0.045);
-        let step = p.forward(77, LegId::RR, from, 0);
-        assert_eq!(step.next, Stage::Forward { from, done: 1 });
-        let step = p.forward(80, LegId::RR, from, config.forward_ticks - 1);
-        assert_eq!(step.next, Stage::Down { since_tick: 80 });
+        let mut from = p.feet;
+        from[LegId::RR.index()] += Vector3::new(-0.04, 0.0, 0.045);
+        let step = p.forward(77, &from, 4, 0);
+        assert_eq!(
+            step.next,
+            Stage::Forward {
+                from,
+                ticks: 4,
+                done: 1
+            }
+        );
+        let step = p.forward(80, &from, 4, 3);
+        assert_eq!(
+            step.next,
+            Stage::Down {
+                since_tick: 80,
+                landed: [false; NUM_LEGS]
+            }
+        );
         let foot = p.feet[LegId::RR.index()];
         let stance = p.stance[LegId::RR.index()];
         assert!((foot.x - (stance.x + config.stride_m / 2.0)).abs() < 1e-9);
         assert!((foot.y - stance.y).abs() < 1e-9);
-        assert!((foot.z - from.z).abs() < 1e-9, "height kept");
+        assert!(
+            (foot.z - from[LegId::RR.index()].z).abs() < 1e-9,
+            "height kept"
+        );
+    }
+
+    #[test]
+    fn a_tripod_swings_its_three_legs_together_to_its_longer_aim() {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Tripod));
+        let group = [LegId::LF, LegId::LR, LegId::RM];
+        swinging(&mut p, &group);
+        let from: [Vector3<f64>; NUM_LEGS] = std::array::from_fn(|i| {
+            p.feet[i] + Vector3::new(0.0, 0.0, if p.swing[i] { 0.045 } else { 0.0 })
+        });
+        p.forward(9, &from, 5, 4);
+        for leg in LegId::ALL {
+            let i = leg.index();
+            let stance = p.stance[i];
+            if group.contains(&leg) {
+                // 2/3 of the 9 cm stride ahead: 6 cm; a rear leg that far
+                // forward reaches only lower than its lifted height (up to
+                // 3 cm, as for any swing foot out of reach).
+                assert!((p.feet[i].x - (stance.x + 0.06)).abs() < 1e-9, "{leg}");
+                let below = from[i].z - p.feet[i].z;
+                assert!((-1e-9..=0.03).contains(&below), "{leg}: {below}");
+            } else {
+                assert_eq!(p.feet[i], from[i], "{leg} stands");
+            }
+        }
     }
 
     #[test]
     fn stepping_to_stance_aims_at_the_stance_point_itself() {
         let mut p = planner();
+        swinging(&mut p, &[LegId::LM]);
         p.to_stance = Some([false; NUM_LEGS]);
         let stance = p.stance[LegId::LM.index()];
-        let from = stance + Vector3::new(0.03, 0.01, 0.045);
-        p.forward(5, LegId::LM, from, p.config.forward_ticks - 1);
+        let mut from = p.feet;
+        from[LegId::LM.index()] = stance + Vector3::new(0.03, 0.01, 0.045);
+        p.forward(5, &from, 4, 3);
         let foot = p.feet[LegId::LM.index()];
         assert!((foot.x - stance.x).abs() < 1e-9 && (foot.y - stance.y).abs() < 1e-9);
     }

@@ -1,0 +1,133 @@
+//! The pace of the moves: gaits paced by the servos' speed take as few
+//! ticks for a move as keep every joint below a fraction of the AX-12A's
+//! no-load speed (59 rpm) along it; the paper's baseline keeps its fixed
+//! tick counts.
+
+use super::{Planner, pattern};
+use hexapod_model::TICK_S;
+use hexapod_model::legs::{LegId, NUM_LEGS};
+use nalgebra::Vector3;
+
+/// Longest a paced move may take (a move that needs more is not sped up
+/// further: its joint steps are then below the limit anyway).
+const MAX_MOVE_TICKS: u32 = 30;
+
+impl Planner {
+    /// Ticks for the swing legs to go from `from` to `to` along the
+    /// smoothstep path, or `fixed_ticks` for the unpaced baseline.
+    pub(super) fn swing_ticks(
+        &self,
+        from: &[Vector3<f64>; NUM_LEGS],
+        to: &[Vector3<f64>; NUM_LEGS],
+        fixed_ticks: u32,
+    ) -> u32 {
+        if !pattern::paced_by_servo_speed(self.config.kind) {
+            return fixed_ticks;
+        }
+        let legs: Vec<LegId> = pattern::members(&self.swing).collect();
+        self.move_ticks(&legs, from, to, self.config.swing_speed_fraction)
+    }
+
+    /// Ticks for a body shift that takes every foot from `from` to `to`.
+    pub(super) fn shift_ticks(
+        &self,
+        from: &[Vector3<f64>; NUM_LEGS],
+        to: &[Vector3<f64>; NUM_LEGS],
+    ) -> u32 {
+        if !pattern::paced_by_servo_speed(self.config.kind) {
+            return self.config.shift_ticks;
+        }
+        self.move_ticks(&LegId::ALL, from, to, self.config.shift_speed_fraction)
+    }
+
+    /// The fewest ticks (at least `min_move_ticks`) in which no joint of
+    /// `legs` turns faster than `fraction` of the no-load speed between two
+    /// ticks of the smoothstep path from `from` to `to`. Points without a
+    /// joint solution are left out (the planner does not command them).
+    fn move_ticks(
+        &self,
+        legs: &[LegId],
+        from: &[Vector3<f64>; NUM_LEGS],
+        to: &[Vector3<f64>; NUM_LEGS],
+        fraction: f64,
+    ) -> u32 {
+        let limit_rad = fraction * self.robot.servo.no_load_speed_rad_s() * TICK_S;
+        let min = self.config.min_move_ticks.max(1);
+        (min..=MAX_MOVE_TICKS)
+            .find(|&n| {
+                legs.iter().all(|&leg| {
+                    let geometry = self.robot.leg_geometry(leg);
+                    let at = |k: u32| {
+                        let s = super::smooth(f64::from(k) / f64::from(n));
+                        let i = leg.index();
+                        geometry.inverse(&(from[i] + (to[i] - from[i]) * s)).ok()
+                    };
+                    (1..=n).all(|k| match (at(k - 1), at(k)) {
+                        (Some(a), Some(b)) => {
+                            a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= limit_rad)
+                        }
+                        _ => true,
+                    })
+                })
+            })
+            .unwrap_or(MAX_MOVE_TICKS)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::*;
+    use hexapod_model::TICK_S;
+
+    #[test]
+    fn a_paced_move_keeps_every_joint_under_the_speed_limit_with_the_fewest_ticks() {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Tripod));
+        p.swing = pattern::set_of(&[LegId::LF, LegId::LR, LegId::RM]);
+        let from = p.feet;
+        let to: [Vector3<f64>; NUM_LEGS] =
+            std::array::from_fn(|i| from[i] + Vector3::new(0.04, 0.0, 0.02));
+        let n = p.swing_ticks(&from, &to, 99);
+        let limit = 0.85 * p.robot.servo.no_load_speed_rad_s() * TICK_S;
+        let worst = |n: u32| {
+            let mut worst: f64 = 0.0;
+            for leg in pattern::members(&p.swing) {
+                let g = p.robot.leg_geometry(leg);
+                let i = leg.index();
+                let at = |k: u32| {
+                    g.inverse(&(from[i] + (to[i] - from[i]) * smooth(f64::from(k) / f64::from(n))))
+                        .unwrap()
+                };
+                for k in 1..=n {
+                    let (a, b) = (at(k - 1), at(k));
+                    for j in 0..3 {
+                        worst = worst.max((a[j] - b[j]).abs());
+                    }
+                }
+            }
+            worst
+        };
+        assert!(worst(n) <= limit, "{n} ticks: {}", worst(n));
+        assert!(worst(n - 1) > limit, "{} ticks would do", n - 1);
+        assert!(n >= 2 && n < 10, "{n}");
+    }
+
+    #[test]
+    fn the_papers_baseline_keeps_its_fixed_ticks() {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Regular));
+        p.swing = pattern::set_of(&[LegId::LF]);
+        let from = p.feet;
+        let mut to = from;
+        to[0].x += 0.09;
+        assert_eq!(p.swing_ticks(&from, &to, 4), 4);
+        assert_eq!(p.shift_ticks(&from, &to), p.config.shift_ticks);
+    }
+
+    #[test]
+    fn a_small_move_takes_the_fewest_ticks() {
+        let p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
+        let from = p.feet;
+        let to: [Vector3<f64>; NUM_LEGS] =
+            std::array::from_fn(|i| from[i] - Vector3::new(0.001, 0.0, 0.0));
+        assert_eq!(p.shift_ticks(&from, &to), p.config.min_move_ticks);
+    }
+}
