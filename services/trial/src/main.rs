@@ -33,7 +33,8 @@ struct Args {
 enum Cmd {
     /// One trial; prints a JSON line last.
     Run(RunArgs),
-    /// Every built-in scenario with both gaits; prints a Markdown table.
+    /// Every built-in scenario with every gait, each at the reads a tick
+    /// it is meant for (`TABLE_ROWS`); prints a Markdown table.
     Table {
         /// Override every scenario's time limit (simulated seconds).
         #[arg(long)]
@@ -50,7 +51,7 @@ enum Cmd {
 struct RunArgs {
     #[arg(long)]
     scenario: String,
-    /// adaptive or regular.
+    /// adaptive, regular, ripple, tripod, auto or regular-tripod.
     #[arg(long, default_value = "adaptive")]
     gait: GaitKind,
     /// Simulated seconds; default: the scenario's.
@@ -70,6 +71,12 @@ struct RunArgs {
     kill: Vec<(String, f64)>,
     #[command(flatten)]
     bus: BusArgs,
+    /// Servos the direct simulator reads per tick (the bus's read limit).
+    /// Default: as many as the latency timer fits (2 at 16 ms, 18 at 1
+    /// ms); more than 2 without `--latency-timer-ms` models the 1 ms timer,
+    /// and more than the latency timer fits is refused.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=18))]
+    reads_per_tick: Option<u8>,
 }
 
 /// Which servo side a trial runs against.
@@ -83,8 +90,41 @@ struct BusArgs {
     /// bus with `--via-bus`, else the direct simulator's read moments and
     /// reads per tick. 16 ms is the FTDI default (two reads a tick), 1 ms
     /// the udev-tuned setting (every servo every tick).
-    #[arg(long, default_value_t = 16.0, value_parser = parse_latency_timer_ms)]
-    latency_timer_ms: f64,
+    /// Default 16 ms, or 1 ms when `--reads-per-tick` asks for more than 2.
+    #[arg(long, value_parser = parse_latency_timer_ms)]
+    latency_timer_ms: Option<f64>,
+}
+
+/// The latency timer and reads a tick of a trial: given, or from each
+/// other (the latency timer 16 ms unless more than two reads are asked
+/// for, then 1 ms; the reads as many as the latency fits).
+fn servo_side(bus: &BusArgs, reads_per_tick: Option<u8>) -> Result<(f64, usize), String> {
+    let latency_timer_ms =
+        bus.latency_timer_ms
+            .unwrap_or(if reads_per_tick.is_some_and(|r| r > 2) {
+                1.0
+            } else {
+                16.0
+            });
+    let timing = hexapod_dynamixel::bus_timing::BusTiming {
+        baud: 1_000_000,
+        return_delay_us: 0,
+        latency_timer_ms,
+    };
+    let fits = timing
+        .reads_per_tick(
+            hexapod_model::TICK_S,
+            NUM_JOINTS,
+            hexapod_dynamixel::bus_timing::SERVO_READ_LENGTH,
+        )
+        .min(NUM_JOINTS);
+    match reads_per_tick.map(usize::from) {
+        Some(r) if r > fits => Err(format!(
+            "--reads-per-tick {r}: a {latency_timer_ms} ms latency timer fits {fits} reads a tick (--latency-timer-ms 1 fits 18)"
+        )),
+        Some(r) => Ok((latency_timer_ms, r)),
+        None => Ok((latency_timer_ms, fits)),
+    }
 }
 
 fn parse_latency_timer_ms(text: &str) -> Result<f64, String> {
@@ -125,14 +165,7 @@ fn main() -> ExitCode {
             time_limit,
             gaits,
             bus,
-        } => {
-            let gaits = if gaits.is_empty() {
-                GaitKind::ALL.to_vec()
-            } else {
-                gaits
-            };
-            table(time_limit, &gaits, bus, &shutdown)
-        }
+        } => table(time_limit, &gaits, bus, &shutdown),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -161,7 +194,8 @@ const TRUTH_SOURCE: &str = "sim";
 fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
     let system = System::builtin();
     let link = link.to_string_lossy();
-    let latency_timer_ms = args.bus.latency_timer_ms.to_string();
+    let (latency_timer_ms, reads) = servo_side(&args.bus, args.reads_per_tick)?;
+    let latency_timer_ms = latency_timer_ms.to_string();
     let plan = if args.bus.via_bus {
         system.plan(
             "via-bus",
@@ -182,20 +216,9 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
             ],
         )?;
         // The direct simulator reads as the bus would at this latency: as
-        // many servos a tick as the bus timing fits, at the bus's moments.
-        let timing = hexapod_dynamixel::bus_timing::BusTiming {
-            baud: 1_000_000,
-            return_delay_us: 0,
-            latency_timer_ms: args.bus.latency_timer_ms,
-        };
-        let reads = timing
-            .reads_per_tick(
-                hexapod_model::TICK_S,
-                NUM_JOINTS,
-                hexapod_dynamixel::bus_timing::SERVO_READ_LENGTH,
-            )
-            .min(NUM_JOINTS)
-            .to_string();
+        // many servos a tick as the bus timing fits (or fewer, if asked),
+        // at the bus's moments.
+        let reads = reads.to_string();
         plan.add_args(
             TRUTH_SOURCE,
             &[
@@ -361,19 +384,38 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool, log: Log) -> Result<TrialRepor
     Ok(report)
 }
 
+/// The table's gaits, each at the reads a tick it is meant for: the
+/// pentapods at the paper's two, the multi-leg gaits at the 18 of a 1 ms
+/// adapter latency, `auto` at both.
+const TABLE_ROWS: &[(GaitKind, u8)] = &[
+    (GaitKind::Adaptive, 2),
+    (GaitKind::Regular, 2),
+    (GaitKind::Ripple, 18),
+    (GaitKind::Tripod, 18),
+    (GaitKind::RegularTripod, 18),
+    (GaitKind::Auto, 2),
+    (GaitKind::Auto, 18),
+];
+
+/// `gaits`: only these rows (every row when empty).
 fn table(
     time_limit: Option<f64>,
     gaits: &[GaitKind],
     bus: BusArgs,
     shutdown: &AtomicBool,
 ) -> Result<(), String> {
+    let rows: Vec<(GaitKind, u8)> = TABLE_ROWS
+        .iter()
+        .copied()
+        .filter(|(g, _)| gaits.is_empty() || gaits.contains(g))
+        .collect();
     println!(
-        "| scenario | gait | success | reason | distance m | sim s | speed cm/s | max tilt deg | body contact s | min support legs | peak femur torque / stall | real-time factor |"
+        "| scenario | gait | reads/tick | success | reason | distance m | sim s | speed cm/s | max tilt deg | body contact s | min support legs | peak femur torque / stall | real-time factor |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     // On a terminal a bar on stderr shows how far the table has got, with
     // the trials' lines above it; elsewhere the lines go to stderr as usual.
-    let bar = indicatif::ProgressBar::new((BUILT_INS.len() * gaits.len()) as u64).with_style(
+    let bar = indicatif::ProgressBar::new((BUILT_INS.len() * rows.len()) as u64).with_style(
         indicatif::ProgressStyle::with_template(
             "{bar:30} {pos}/{len} trials, {elapsed} elapsed, about {eta} left: {msg}",
         )
@@ -387,12 +429,16 @@ fn table(
         }
     };
     for (name, _) in BUILT_INS {
-        for &gait in gaits {
-            bar.set_message(format!("{name} {gait}"));
+        for &(gait, row_reads) in &rows {
+            // A latency timer given for the whole table decides the reads.
+            let reads_per_tick = bus.latency_timer_ms.is_none().then_some(row_reads);
+            let (_, reads) = servo_side(&bus, reads_per_tick)?;
+            bar.set_message(format!("{name} {gait} {reads} reads"));
             let r = run_one(
                 &RunArgs {
                     scenario: name.to_string(),
                     gait,
+                    reads_per_tick,
                     time_limit,
                     log_dir: None,
                     truth_csv: None,
@@ -404,9 +450,14 @@ fn table(
             )?;
             bar.inc(1);
             println!(
-                "| {} | {} | {} | {} | {:.2} | {:.0} | {:.2} | {:.1} | {:.1} | {} | {:.2} | {:.1}x |",
+                "| {} | {} | {} | {} | {} | {:.2} | {:.0} | {:.2} | {:.1} | {:.1} | {} | {:.2} | {:.1}x |",
                 r.scenario,
                 r.gait,
+                if bus.via_bus {
+                    "bus".to_string()
+                } else {
+                    reads.to_string()
+                },
                 if r.success { "yes" } else { "no" },
                 r.reason,
                 r.distance_m,

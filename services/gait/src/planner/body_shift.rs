@@ -26,7 +26,17 @@ impl Planner {
                 f64::from(t.translation_m[1]),
                 f64::from(t.translation_m[2]),
             );
-            Step::to(self.begin_shift(rotation, r * translation))
+            // The shift's first tick is this one: the answer came with it.
+            match self.begin_shift(rotation, r * translation) {
+                Stage::Shift {
+                    feet,
+                    rotation,
+                    origin,
+                    ticks,
+                    done,
+                } => self.shift(&feet, rotation, origin, ticks, done),
+                other => Step::to(other),
+            }
         } else if waited + 1 >= self.config.level_timeout_ticks {
             Step::to(self.finish_cycle())
         } else {
@@ -121,8 +131,11 @@ mod tests {
             }
         );
         let answer = target_for(&p, 7);
+        let feet = p.feet;
         let step = p.await_level(7, 4, Some(&answer));
-        assert!(matches!(step.next, Stage::Shift { done: 0, .. }));
+        // Its first tick of the shift at once.
+        assert!(matches!(step.next, Stage::Shift { done: 1, .. }));
+        assert_ne!(p.feet, feet);
     }
 
     #[test]

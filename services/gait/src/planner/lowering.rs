@@ -9,6 +9,7 @@
 use super::pattern::{self, members};
 use super::{GaitKind, Planner, PlannerEvent, Stage, Step};
 use hexapod_ipc::messages::{ContactState, NEVER};
+use hexapod_model::ax12;
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use hexapod_model::plane::Plane;
 use nalgebra::{UnitQuaternion, Vector3};
@@ -65,7 +66,7 @@ impl Planner {
             let fast_until = expected_z.map(|z| z + cfg.fast_down_clearance_m);
             let next_z = match fast_until {
                 Some(until) if fast && foot.z - cfg.down_step_m > until => {
-                    (foot.z - cfg.fast_down_step_m).max(until)
+                    (foot.z - self.fast_step_m(leg, foot)).max(until)
                 }
                 _ => foot.z - cfg.down_step_m,
             }
@@ -114,6 +115,29 @@ impl Planner {
         });
     }
 
+    /// The largest fast step down from `foot`, in 0.5 mm steps from
+    /// `fast_down_step_m` to `down_step_m`, that turns the femur goal by at
+    /// most `fast_down_max_femur_units`.
+    fn fast_step_m(&self, leg: LegId, foot: Vector3<f64>) -> f64 {
+        let cfg = self.config;
+        let geometry = self.robot.leg_geometry(leg);
+        let femur = |p: &Vector3<f64>| geometry.inverse(p).ok().map(|a| a[1]);
+        let Some(now) = femur(&foot) else {
+            return cfg.down_step_m;
+        };
+        let limit_rad = ax12::units_to_rad(512 + cfg.fast_down_max_femur_units.round() as u16)
+            - ax12::units_to_rad(512);
+        let mut step = cfg.fast_down_step_m;
+        while step > cfg.down_step_m {
+            let below = foot - Vector3::new(0.0, 0.0, step);
+            if femur(&below).is_some_and(|f| (f - now).abs() <= limit_rad) {
+                return step;
+            }
+            step -= 0.0005;
+        }
+        cfg.down_step_m
+    }
+
     /// The plane through the feet that are not swinging (body frame): the
     /// ground a swing foot expects.
     fn standing_plane(&self) -> Option<Plane> {
@@ -160,8 +184,9 @@ mod tests {
     fn lowering_goes_on_until_a_contact_newer_than_the_phase() {
         let (mut p, leg) = lowering(GaitKind::Adaptive, 0.02);
         let z = p.feet[leg.index()].z;
-        // No contact, 2 cm above the plane of the standing feet: fast, but
-        // only to 1 cm above it.
+        // No contact, 2 cm above the plane of the standing feet: fast.
+        let fast = p.fast_step_m(leg, p.feet[leg.index()]);
+        assert!(fast > p.config.down_step_m);
         let step = p.down(11, 10, NONE, Some(&contact(11, None)), true);
         assert_eq!(
             step.next,
@@ -170,6 +195,10 @@ mod tests {
                 landed: NONE
             }
         );
+        assert!((p.feet[leg.index()].z - (z - fast)).abs() < 1e-12);
+        // Fast again, but only to 1 cm above the plane.
+        p.feet[leg.index()].z = z - 0.009;
+        p.down(11, 10, NONE, Some(&contact(11, None)), true);
         let clearance = p.config.fast_down_clearance_m;
         assert!((p.feet[leg.index()].z - (z - 0.02 + clearance)).abs() < 1e-12);
         // From there in small steps.
@@ -203,6 +232,31 @@ mod tests {
                 ..
             }]
         ));
+    }
+
+    #[test]
+    fn a_fast_step_never_turns_the_femur_near_the_compliance_slope() {
+        let p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Tripod));
+        use hexapod_model::ax12;
+        let limit = ax12::units_to_rad(512 + 22) - ax12::units_to_rad(512);
+        // A front leg lifted at its stance point, and a rear leg lifted far
+        // forward, where its folded femur turns fastest.
+        for (leg, ahead_m) in [(LegId::LF, 0.0), (LegId::LR, 0.045)] {
+            let foot = p.stance[leg.index()] + Vector3::new(ahead_m, 0.0, 0.04);
+            let step = p.fast_step_m(leg, foot);
+            let g = p.robot.leg_geometry(leg);
+            let before = g.inverse(&foot).unwrap()[1];
+            let after = g.inverse(&(foot - Vector3::new(0.0, 0.0, step))).unwrap()[1];
+            assert!((after - before).abs() <= limit + 1e-9, "{leg}: {step}");
+            assert!(step >= p.config.down_step_m && step <= p.config.fast_down_step_m);
+        }
+        // The folded rear leg gets the smaller step.
+        let front = p.fast_step_m(LegId::LF, p.stance[0] + Vector3::new(0.0, 0.0, 0.04));
+        let rear = p.fast_step_m(
+            LegId::LR,
+            p.stance[LegId::LR.index()] + Vector3::new(0.045, 0.0, 0.04),
+        );
+        assert!(rear < front, "rear {rear} front {front}");
     }
 
     #[test]

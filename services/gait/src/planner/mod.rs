@@ -62,8 +62,17 @@ pub struct GaitConfig {
     /// Lowering per tick while feeling for the ground.
     pub down_step_m: f64,
     /// Lowering per tick while the foot is far above the plane of the
-    /// standing feet (gaits paced by the servos' speed).
+    /// standing feet (gaits paced by the servos' speed), at most: a step
+    /// never turns the femur goal by more than `fast_down_max_femur_units`.
     pub fast_down_step_m: f64,
+    /// Read right after the goal write, a free femur shows nearly the
+    /// whole goal step as error, and the detector takes a raw error of the
+    /// compliance slope (32 units, full torque) for contact whatever its
+    /// model: 22 units (a free femur reads about its step, +-2 units of
+    /// noise and backlash) keeps the fast steps 10 units clear of it. (A
+    /// lifted rear leg far forward turns its femur 36 units for 7.5 mm: it
+    /// then went "down" 2.4 cm in the air.)
+    pub fast_down_max_femur_units: f64,
     /// Fast lowering ends this far above that plane; the small steps take
     /// over from there.
     pub fast_down_clearance_m: f64,
@@ -100,10 +109,11 @@ impl GaitConfig {
             up_ticks: 3,
             forward_ticks: 4,
             down_step_m: 0.0025,
-            fast_down_step_m: 0.01,
-            fast_down_clearance_m: 0.01,
+            fast_down_step_m: 0.0075,
+            fast_down_max_femur_units: 22.0,
+            fast_down_clearance_m: 0.0075,
             swing_speed_fraction: 0.85,
-            shift_speed_fraction: 0.5,
+            shift_speed_fraction: 0.85,
             min_move_ticks: 2,
             max_depth_m: 0.05,
             shift_ticks: 4,
@@ -687,8 +697,8 @@ mod tests {
         let mut down_ticks = 0;
         for _ in 0..200 {
             tick += 1;
-            // Contact after 8 ticks of lowering.
-            let touching = (down_ticks >= 8).then_some(LegId::LF);
+            // Contact after 10 ticks of lowering.
+            let touching = (down_ticks >= 10).then_some(LegId::LF);
             let c = contact(tick, touching);
             let target = request.map(|r: LevelRequest| {
                 let feet: Vec<Vector3<f64>> = r
@@ -737,15 +747,19 @@ mod tests {
             ]
         );
         let r = request.expect("a levelling request after landing");
-        // LF landed forward of its stance by half a stride. Of its 8 ticks
-        // down, the first only turned the swing into lowering, 4 went fast
-        // to 1 cm above the plane of the standing feet, then 3 small steps.
+        // LF landed forward of its stance by half a stride. Of its 10 ticks
+        // down, the first only turned the swing into lowering, the fast
+        // ones (5 mm) took it to its clearance above the plane of the
+        // standing feet, then small steps.
         let lf = r.feet_body_m[0];
+        let fast_ticks =
+            ((config.lift_m - config.fast_down_clearance_m) / config.fast_down_step_m).ceil();
+        let small_ticks = 9.0 - fast_ticks;
         let expect = robot.stance_foot(LegId::LF)
             + Vector3::new(
                 config.stride_m / 2.0,
                 0.0,
-                config.fast_down_clearance_m - 3.0 * config.down_step_m,
+                config.fast_down_clearance_m - small_ticks * config.down_step_m,
             );
         assert!(
             (f64::from(lf[0]) - expect.x).abs() < 1e-3

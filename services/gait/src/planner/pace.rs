@@ -1,7 +1,10 @@
 //! The pace of the moves: gaits paced by the servos' speed take as few
 //! ticks for a move as keep every joint below a fraction of the AX-12A's
 //! no-load speed (59 rpm) along it; the paper's baseline keeps its fixed
-//! tick counts.
+//! tick counts. Paced swings (up, forward) go at a constant speed, which
+//! the servo follows at nearly full duty: a smoothstep would ask 1.5 times
+//! the mean speed at its middle and take half as long again. Body shifts,
+//! carried by the standing legs, keep the smoothstep.
 
 use super::{Planner, pattern};
 use hexapod_model::TICK_S;
@@ -25,7 +28,7 @@ impl Planner {
             return fixed_ticks;
         }
         let legs: Vec<LegId> = pattern::members(&self.swing).collect();
-        self.move_ticks(&legs, from, to, self.config.swing_speed_fraction)
+        self.move_ticks(&legs, from, to, self.config.swing_speed_fraction, |s| s)
     }
 
     /// Ticks for a body shift that takes every foot from `from` to `to`.
@@ -37,19 +40,38 @@ impl Planner {
         if !pattern::paced_by_servo_speed(self.config.kind) {
             return self.config.shift_ticks;
         }
-        self.move_ticks(&LegId::ALL, from, to, self.config.shift_speed_fraction)
+        self.move_ticks(
+            &LegId::ALL,
+            from,
+            to,
+            self.config.shift_speed_fraction,
+            super::smooth,
+        )
+    }
+
+    /// Progress along a swing move after `done + 1` of its `ticks`:
+    /// constant speed when paced, else the baseline's smoothstep.
+    pub(super) fn swing_progress(&self, done: u32, ticks: u32) -> f64 {
+        let t = f64::from(done + 1) / f64::from(ticks);
+        if pattern::paced_by_servo_speed(self.config.kind) {
+            t.clamp(0.0, 1.0)
+        } else {
+            super::smooth(t)
+        }
     }
 
     /// The fewest ticks (at least `min_move_ticks`) in which no joint of
     /// `legs` turns faster than `fraction` of the no-load speed between two
-    /// ticks of the smoothstep path from `from` to `to`. Points without a
-    /// joint solution are left out (the planner does not command them).
+    /// ticks of the path from `from` to `to` with progress `profile`.
+    /// Points without a joint solution are left out (the planner does not
+    /// command them).
     fn move_ticks(
         &self,
         legs: &[LegId],
         from: &[Vector3<f64>; NUM_LEGS],
         to: &[Vector3<f64>; NUM_LEGS],
         fraction: f64,
+        profile: fn(f64) -> f64,
     ) -> u32 {
         let limit_rad = fraction * self.robot.servo.no_load_speed_rad_s() * TICK_S;
         let min = self.config.min_move_ticks.max(1);
@@ -58,7 +80,7 @@ impl Planner {
                 legs.iter().all(|&leg| {
                     let geometry = self.robot.leg_geometry(leg);
                     let at = |k: u32| {
-                        let s = super::smooth(f64::from(k) / f64::from(n));
+                        let s = profile(f64::from(k) / f64::from(n));
                         let i = leg.index();
                         geometry.inverse(&(from[i] + (to[i] - from[i]) * s)).ok()
                     };
@@ -94,7 +116,7 @@ mod tests {
                 let g = p.robot.leg_geometry(leg);
                 let i = leg.index();
                 let at = |k: u32| {
-                    g.inverse(&(from[i] + (to[i] - from[i]) * smooth(f64::from(k) / f64::from(n))))
+                    g.inverse(&(from[i] + (to[i] - from[i]) * (f64::from(k) / f64::from(n))))
                         .unwrap()
                 };
                 for k in 1..=n {
@@ -108,7 +130,7 @@ mod tests {
         };
         assert!(worst(n) <= limit, "{n} ticks: {}", worst(n));
         assert!(worst(n - 1) > limit, "{} ticks would do", n - 1);
-        assert!(n >= 2 && n < 10, "{n}");
+        assert!((2..10).contains(&n), "{n}");
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! itself while stepping back to the default stance).
 
 use super::pattern::{self, members};
-use super::{Planner, Stage, Step, smooth};
+use super::{Planner, Stage, Step};
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::Vector3;
 
@@ -11,7 +11,7 @@ impl Planner {
     /// Lifts the swing legs `lift_m` above the feet `from` over `ticks`.
     pub(super) fn up(&mut self, from: &[Vector3<f64>; NUM_LEGS], ticks: u32, done: u32) -> Step {
         let cfg = self.config;
-        let s = smooth(f64::from(done + 1) / f64::from(ticks));
+        let s = self.swing_progress(done, ticks);
         for leg in members(&self.swing.clone()) {
             let i = leg.index();
             self.move_swing_foot(leg, from[i] + Vector3::new(0.0, 0.0, cfg.lift_m * s));
@@ -45,7 +45,7 @@ impl Planner {
         ticks: u32,
         done: u32,
     ) -> Step {
-        let s = smooth(f64::from(done + 1) / f64::from(ticks));
+        let s = self.swing_progress(done, ticks);
         for leg in members(&self.swing.clone()) {
             let i = leg.index();
             let aim = self.swing_aim(leg);
