@@ -46,3 +46,28 @@ fn adaptive_gait_walks_over_rough_ground() {
     let report = trial(course, "adaptive");
     assert_walked_safely(&report);
 }
+
+#[test]
+fn tactile_tripod_walks_at_eighteen_reads_a_tick() {
+    // A 1 ms adapter latency: every femur is read every tick, so three legs
+    // feel for the ground at once; at least three feet stand throughout.
+    let report = trial_with(
+        "name = \"short-flat-tripod\"\ngoal_x_m = 0.3\ntime_limit_s = 40\nfriction = 0.8\n",
+        "tripod",
+        &["--reads-per-tick", "18"],
+    );
+    assert_eq!(report["success"], true, "{report}");
+    assert!(
+        report["min_support_legs"].as_u64().unwrap() >= 3,
+        "{report}"
+    );
+    assert!(
+        report["peak_femur_torque_frac"].as_f64().unwrap() <= 0.5,
+        "{report}"
+    );
+    assert!(report["max_tilt_deg"].as_f64().unwrap() < 10.0, "{report}");
+    assert!(
+        report["body_contact_s"].as_f64().unwrap() == 0.0,
+        "{report}"
+    );
+}
