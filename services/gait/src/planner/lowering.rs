@@ -359,4 +359,58 @@ mod tests {
         assert!(p.to_stance.is_none());
         assert!(matches!(step.next, Stage::Up { done: 0, .. }));
     }
+
+    #[test]
+    fn a_tripod_lowers_each_leg_until_its_own_contact_and_levels_once_all_stand() {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Tripod));
+        let group = [LegId::LF, LegId::LR, LegId::RM];
+        p.swing = pattern::set_of(&group);
+        for leg in group {
+            p.feet[leg.index()].z += 0.005;
+        }
+        // LR touches first: it stops, the other two go on down.
+        let step = p.down(11, 10, NONE, Some(&contact(11, Some(LegId::LR))), true);
+        let Stage::Down { landed, .. } = step.next else {
+            panic!("{:?}", step.next)
+        };
+        assert_eq!(landed, pattern::set_of(&[LegId::LR]));
+        assert!(step.level_request.is_none());
+        let lr_z = p.feet[LegId::LR.index()].z;
+        let lf_z = p.feet[LegId::LF.index()].z;
+        let step = p.down(12, 10, landed, Some(&contact(12, Some(LegId::LF))), true);
+        let Stage::Down { landed, .. } = step.next else {
+            panic!("{:?}", step.next)
+        };
+        assert_eq!(landed, pattern::set_of(&[LegId::LR, LegId::LF]));
+        assert_eq!(p.feet[LegId::LR.index()].z, lr_z, "a landed leg stays");
+        assert_eq!(p.feet[LegId::LF.index()].z, lf_z, "landed on its contact");
+        // RM's contact: the whole tripod stands, one levelling request.
+        let step = p.down(13, 10, landed, Some(&contact(13, Some(LegId::RM))), true);
+        assert!(step.level_request.is_some());
+        assert!(matches!(step.next, Stage::AwaitLevel { .. }));
+        let landings = p
+            .events
+            .iter()
+            .filter(|e| matches!(e, PlannerEvent::Landed { touched: true, .. }))
+            .count();
+        assert_eq!(landings, 3);
+    }
+
+    #[test]
+    fn the_open_loop_tripod_moves_the_body_half_a_stride_per_group() {
+        let mut p = Planner::new(
+            RobotModel::default(),
+            GaitConfig::new(GaitKind::RegularTripod),
+        );
+        p.swing = pattern::set_of(&[LegId::RF, LegId::RR, LegId::LM]);
+        // At the nominal height already: all three land, no sensing.
+        let step = p.down(11, 10, NONE, Some(&contact(11, None)), true);
+        assert!(step.level_request.is_none());
+        match step.next {
+            Stage::Shift { origin, .. } => {
+                assert!((origin.x - p.config.stride_m / 2.0).abs() < 1e-12)
+            }
+            other => panic!("{other:?}"),
+        }
+    }
 }

@@ -792,4 +792,114 @@ mod tests {
             "lowest {lowest}"
         );
     }
+
+    #[test]
+    fn a_group_whose_standing_feet_would_not_hold_the_body_swings_one_leg_at_a_time() {
+        let robot = RobotModel::default();
+        let mut p = Planner::new(robot, GaitConfig::new(GaitKind::Tripod));
+        // The standing tripod's feet (RF, RR, LM) all far to the right:
+        // the body's centre is outside their polygon.
+        for leg in [LegId::RF, LegId::RR, LegId::LM] {
+            p.feet[leg.index()].y -= 0.2;
+        }
+        let stage = p.begin_up();
+        assert!(matches!(stage, Stage::Up { done: 0, .. }));
+        assert_eq!(p.swing, pattern::set_of(&[LegId::LF]));
+        assert!(matches!(
+            p.events[..],
+            [PlannerEvent::NarrowSupport { leg: LegId::LF, .. }]
+        ));
+        // The rest of the group follows when LF stands again.
+        p.finish_cycle();
+        assert!(p.swing[LegId::LR.index()] && !p.swing[LegId::LF.index()]);
+        assert_eq!(p.group_pos, 0);
+    }
+
+    #[test]
+    fn auto_starts_as_the_pentapod_and_chooses_at_a_cycle_end() {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Auto));
+        assert_eq!(p.pattern, Pattern::Pentapod);
+        for _ in 0..30 {
+            p.chooser.observe_reads(18);
+        }
+        p.begin_up();
+        // Five pentapod steps: still the pentapod.
+        for _ in 0..5 {
+            p.finish_cycle();
+            assert_eq!(p.pattern, Pattern::Pentapod);
+        }
+        // The sixth ends the cycle: 18 reads, smooth ground: the tripod.
+        p.finish_cycle();
+        assert_eq!(p.pattern, Pattern::Tripod);
+        assert_eq!(members(&p.swing).count(), 3);
+    }
+
+    /// Walks a gait for `ticks` on flat ground made of the planner's own
+    /// feet: a lowering foot touches at its nominal height; the leveller
+    /// answers every request. The largest goal change from one tick to the
+    /// next, and the walk's steps.
+    fn walk_flat(kind: GaitKind, ticks: u64) -> (f64, u64) {
+        let robot = RobotModel::default();
+        let mut planner = Planner::new(robot.clone(), GaitConfig::new(kind));
+        let stance = stance_angles(&robot);
+        let mut goals = stance;
+        let mut request: Option<LevelRequest> = None;
+        let mut worst: f64 = 0.0;
+        let mut previous: Option<[f32; NUM_JOINTS]> = None;
+        for tick in 0..ticks {
+            let mut c = contact(tick, None);
+            for leg in LegId::ALL {
+                if planner.swing[leg.index()]
+                    && planner.feet[leg.index()].z <= planner.stance[leg.index()].z + 1e-9
+                {
+                    c.legs[leg.index()].in_contact = true.into();
+                    c.legs[leg.index()].contact_tick = tick;
+                }
+            }
+            let target = request.map(|r: LevelRequest| {
+                let feet: Vec<Vector3<f64>> = r
+                    .feet_body_m
+                    .iter()
+                    .map(|p| Vector3::new(p[0].into(), p[1].into(), p[2].into()))
+                    .collect();
+                BodyTarget::from_levelled(
+                    &hexapod_model::levelling::level(&feet, 0.1).unwrap(),
+                    r.request_id,
+                )
+            });
+            let mut state = state_with(tick, &goals);
+            state.reads_this_tick = 18;
+            let out = planner.tick(&state, Some(&c), Some(&calibration()), target.as_ref());
+            if let Some(r) = out.level_request {
+                request = Some(r);
+            }
+            if let Some(prev) = previous {
+                for (a, b) in prev.iter().zip(&out.goals_rad) {
+                    worst = worst.max(f64::from((a - b).abs()));
+                }
+            }
+            previous = Some(out.goals_rad);
+            goals = std::array::from_fn(|j| f64::from(out.goals_rad[j]));
+        }
+        (worst, planner.steps())
+    }
+
+    #[test]
+    fn every_gait_walks_without_a_goal_jump() {
+        let limit =
+            0.85 * RobotModel::default().servo.no_load_speed_rad_s() * hexapod_model::TICK_S;
+        for kind in [
+            GaitKind::Adaptive,
+            GaitKind::Ripple,
+            GaitKind::Tripod,
+            GaitKind::Auto,
+            GaitKind::RegularTripod,
+        ] {
+            let (worst, steps) = walk_flat(kind, 1500);
+            assert!(steps >= 12, "{kind}: {steps} steps");
+            // The stand-up (0.8 rad/s) and the paced moves stay under the
+            // limit, with a margin for the fast lowering's femur steps.
+            assert!(worst <= limit * 1.05, "{kind}: a goal jumped {worst} rad");
+        }
+    }
 }
