@@ -238,7 +238,7 @@ mod tests {
     fn a_fast_step_never_turns_the_femur_near_the_compliance_slope() {
         let p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Tripod));
         use hexapod_model::ax12;
-        let limit = ax12::units_to_rad(512 + 22) - ax12::units_to_rad(512);
+        let limit = ax12::units_to_rad(512 + 16) - ax12::units_to_rad(512);
         // A front leg lifted at its stance point, and a rear leg lifted far
         // forward, where its folded femur turns fastest.
         for (leg, ahead_m) in [(LegId::LF, 0.0), (LegId::LR, 0.045)] {

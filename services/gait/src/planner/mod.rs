@@ -68,10 +68,10 @@ pub struct GaitConfig {
     /// Read right after the goal write, a free femur shows nearly the
     /// whole goal step as error, and the detector takes a raw error of the
     /// compliance slope (32 units, full torque) for contact whatever its
-    /// model: 22 units (a free femur reads about its step, +-2 units of
-    /// noise and backlash) keeps the fast steps 10 units clear of it. (A
-    /// lifted rear leg far forward turns its femur 36 units for 7.5 mm: it
-    /// then went "down" 2.4 cm in the air.)
+    /// model: half of it keeps the fast steps clear. (A lifted rear leg
+    /// far forward turns its femur 36 units for 7.5 mm: it then went "down"
+    /// 2.4 cm in the air. With 22 units the short stairs of the paper-claim
+    /// test saw four feet down at one moment.)
     pub fast_down_max_femur_units: f64,
     /// Fast lowering ends this far above that plane; the small steps take
     /// over from there.
@@ -110,7 +110,7 @@ impl GaitConfig {
             forward_ticks: 4,
             down_step_m: 0.0025,
             fast_down_step_m: 0.0075,
-            fast_down_max_femur_units: 22.0,
+            fast_down_max_femur_units: 16.0,
             fast_down_clearance_m: 0.0075,
             swing_speed_fraction: 0.85,
             shift_speed_fraction: 0.85,
