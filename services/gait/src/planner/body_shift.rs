@@ -26,8 +26,13 @@ impl Planner {
                 f64::from(t.translation_m[1]),
                 f64::from(t.translation_m[2]),
             );
-            // The shift's first tick is this one: the answer came with it.
-            match self.begin_shift(rotation, r * translation) {
+            let stage = self.begin_shift(rotation, r * translation);
+            if !super::pattern::paced_by_servo_speed(self.config.kind) {
+                return Step::to(stage);
+            }
+            // Paced gaits: the shift's first tick is this one, the answer
+            // came with it.
+            match stage {
                 Stage::Shift {
                     feet,
                     rotation,
@@ -109,7 +114,7 @@ mod tests {
     use hexapod_model::levelling::level;
 
     fn planner() -> Planner {
-        Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive))
+        Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Auto))
     }
 
     /// The leveller's answer for the planner's feet as they stand.

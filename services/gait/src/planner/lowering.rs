@@ -182,7 +182,7 @@ mod tests {
 
     #[test]
     fn lowering_goes_on_until_a_contact_newer_than_the_phase() {
-        let (mut p, leg) = lowering(GaitKind::Adaptive, 0.02);
+        let (mut p, leg) = lowering(GaitKind::Auto, 0.02);
         let z = p.feet[leg.index()].z;
         // No contact, 2 cm above the plane of the standing feet: fast.
         let fast = p.fast_step_m(leg, p.feet[leg.index()]);

@@ -678,7 +678,7 @@ mod tests {
     #[test]
     fn a_leg_cycle_lifts_swings_lowers_until_contact_and_levels() {
         let robot = RobotModel::default();
-        let config = GaitConfig::new(GaitKind::Adaptive);
+        let config = GaitConfig::new(GaitKind::Auto);
         let mut planner = Planner::new(robot.clone(), config);
         let stance: [f64; NUM_JOINTS] =
             std::array::from_fn(|j| robot.stance_angles(LegId::ALL[j / 3])[j % 3]);
@@ -885,11 +885,12 @@ mod tests {
     }
 
     #[test]
-    fn every_gait_walks_without_a_goal_jump() {
+    fn every_paced_gait_walks_without_a_goal_jump() {
         let limit =
             0.85 * RobotModel::default().servo.no_load_speed_rad_s() * hexapod_model::TICK_S;
+        // The paced gaits (the paper's pentapods keep their 3-tick lift,
+        // which asks more than the servo's speed).
         for kind in [
-            GaitKind::Adaptive,
             GaitKind::Ripple,
             GaitKind::Tripod,
             GaitKind::Auto,

@@ -146,7 +146,7 @@ mod tests {
 
     #[test]
     fn a_small_move_takes_the_fewest_ticks() {
-        let p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
+        let p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Auto));
         let from = p.feet;
         let to: [Vector3<f64>; NUM_LEGS] =
             std::array::from_fn(|i| from[i] - Vector3::new(0.001, 0.0, 0.0));
