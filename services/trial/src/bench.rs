@@ -90,6 +90,7 @@ fn run_args(job: &Job, substeps: Option<usize>) -> RunArgs {
     RunArgs {
         scenario: job.scenario.clone(),
         gait: job.gait,
+        reads_per_tick: None,
         time_limit: None,
         log_dir: None,
         truth_csv: None,
@@ -97,7 +98,7 @@ fn run_args(job: &Job, substeps: Option<usize>) -> RunArgs {
         // The direct simulator at the FTDI default latency (two reads a tick).
         bus: BusArgs {
             via_bus: false,
-            latency_timer_ms: 16.0,
+            latency_timer_ms: None,
         },
         randomize: Some(job.seed),
         substeps,
