@@ -5,12 +5,13 @@
 mod planner;
 
 use clap::Parser;
-use hexapod_ipc::messages::{BodyTarget, ContactCalibration, GaitKind, JointCommand};
+use hexapod_ipc::messages::{BodyTarget, ContactCalibration, GaitKind, GaitMode, JointCommand};
+use hexapod_ipc::wire::WireEnum;
 use hexapod_ipc::node::Ipc;
 use hexapod_ipc::service::{BoxError, TickLoop, main_of};
 use hexapod_ipc::topics::{
     BODY_TARGET, CONTACT_CALIBRATION, CONTACT_STATE, GAIT_STATE, JOINT_COMMAND, LEVEL_REQUEST,
-    Process, SERVO_STATE, ServiceNames,
+    Process, SERVO_STATE, ServiceNames, WALK_COMMAND, WALK_STATUS,
 };
 use hexapod_model::robot::RobotModel;
 use planner::{GaitConfig, Planner, PlannerEvent};
@@ -32,6 +33,10 @@ struct Args {
     /// Forward travel of each foot per cycle, metres.
     #[arg(long)]
     stride_m: Option<f64>,
+    /// Hold the commanded heading from leg odometry (turn the body back
+    /// against the yaw the stance feet show).
+    #[arg(long)]
+    heading_hold: bool,
 }
 
 /// Longest wait for the contact detector's answer to a state.
@@ -70,8 +75,16 @@ fn run(args: &Args) -> Result<(), BoxError> {
     let commands = ipc.output(&JOINT_COMMAND)?;
     let gait_states = ipc.output(&GAIT_STATE)?;
     let requests = ipc.output(&LEVEL_REQUEST)?;
+    let walk_commands = ipc.input(&WALK_COMMAND)?;
+    let walk_status = ipc.output(&WALK_STATUS)?;
 
-    let mut planner = Planner::new(robot, config);
+    let new_planner = |robot: RobotModel| {
+        let mut p = Planner::new(robot, config);
+        p.odometry.heading_hold = args.heading_hold;
+        p
+    };
+    let mut planner = new_planner(robot);
+    let mut last_walk_seq = None;
     let mut calibration: Option<ContactCalibration> = None;
     let mut target: Option<BodyTarget> = None;
     let debug = std::env::var_os("HEXAPOD_DEBUG").is_some();
@@ -90,7 +103,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
                 "hexapod-gait: the servo side restarted (tick {} after {last}); starting over",
                 state.tick
             );
-            planner = Planner::new(planner.robot().clone(), config);
+            planner = new_planner(planner.robot().clone());
             calibration = None;
         }
         let contact = match config.kind {
@@ -111,6 +124,25 @@ fn run(args: &Args) -> Result<(), BoxError> {
         if let Some(t) = targets.latest()? {
             target = Some(t);
         }
+        while let Some(command) = walk_commands.next()? {
+            match command.checked() {
+                Ok(c) => {
+                    if last_walk_seq != Some(c.seq) {
+                        eprintln!(
+                            "hexapod-gait: walk command {}: {} vx {:.3} m/s, vy {:.3} m/s, yaw rate {:.3} rad/s",
+                            c.seq,
+                            c.mode.get().map_or("?", |m| m.label()),
+                            c.vx_m_s,
+                            c.vy_m_s,
+                            c.yaw_rate_rad_s
+                        );
+                        last_walk_seq = Some(c.seq);
+                    }
+                    planner.steering.receive(c);
+                }
+                Err(e) => eprintln!("hexapod-gait: ignored: {e}"),
+            }
+        }
         let out = planner.tick(
             &state,
             contact.as_ref(),
@@ -121,6 +153,8 @@ fn run(args: &Args) -> Result<(), BoxError> {
             eprintln!("hexapod-gait: {event}");
         }
         gait_states.send(out.gait_state)?;
+        let mode = out.gait_state.mode().unwrap_or(GaitMode::Walking);
+        walk_status.send(planner.walk_status(state.tick, mode))?;
         let mut command = JointCommand::new(state.tick, out.goals_rad, &out.reads);
         command.relax_mask = out.relax_mask;
         commands.send(command)?;
@@ -135,11 +169,14 @@ fn run(args: &Args) -> Result<(), BoxError> {
         Ok(())
     })?;
     eprintln!(
-        "hexapod-gait: stopped after {} leg cycles ({} unreachable foot targets refused, {} body shifts cut short, {} ticks a lowering leg held for want of a contact state)",
+        "hexapod-gait: stopped after {} leg cycles ({} unreachable foot targets refused, {} body shifts cut short, {} ticks a lowering leg held for want of a contact state, {} feet seen slipping; heading estimated {:.2} deg, held to {:.2} deg)",
         planner.steps(),
         planner.unreachable,
         planner.clipped_shifts,
-        planner.blind_ticks
+        planner.blind_ticks,
+        planner.odometry.slips,
+        planner.odometry.estimated_heading_rad.to_degrees(),
+        planner.odometry.target_heading_rad.to_degrees()
     );
     Ok(())
 }

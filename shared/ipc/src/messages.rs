@@ -52,6 +52,26 @@ wire_enum! {
         /// A servo reported a sagging supply or overheating: walking has
         /// stopped, the body is lowered onto the ground and held there.
         Resting = 3 => "resting",
+        /// A stop (or a zero velocity) was commanded: every foot down, the
+        /// body held where it is.
+        Standing = 4 => "standing",
+        /// A sit was commanded: the body lowered towards the ground and
+        /// held there, until a stand.
+        Sitting = 5 => "sitting",
+    }
+}
+
+wire_enum! {
+    /// What a [`WalkCommand`] asks for.
+    pub enum WalkMode {
+        /// Walk at the command's velocity (a zero velocity stands still).
+        Walk = 0 => "walk",
+        /// Finish the step in progress, then stand still.
+        Stop = 1 => "stop",
+        /// Finish the step in progress, then lower the body and hold it.
+        Sit = 2 => "sit",
+        /// Raise a sitting body back to its stance height, then stand still.
+        Stand = 3 => "stand",
     }
 }
 
@@ -311,6 +331,130 @@ pub struct BodyTarget {
     pub feet_body_m: [[f32; 3]; NUM_LEGS],
 }
 
+/// A body velocity to walk at, from an operator (teleop, the trial's
+/// operator). The gait applies the latest command at its next step
+/// boundary, scaled down to what the legs can reach, and reports what it
+/// achieves in [`WalkStatus`]. Velocities are in the body frame.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
+#[repr(C)]
+pub struct WalkCommand {
+    /// Raised by the sender with every new command.
+    pub seq: u64,
+    /// Forward, m/s.
+    pub vx_m_s: f32,
+    /// Left, m/s.
+    pub vy_m_s: f32,
+    /// Counter-clockwise seen from above, rad/s.
+    pub yaw_rate_rad_s: f32,
+    pub mode: Code<WalkMode>,
+}
+
+/// A walk command that makes no sense.
+#[derive(Debug, Clone, PartialEq)]
+pub enum WalkCommandError {
+    /// A velocity is NaN or infinite.
+    NotFinite { field: &'static str, value: f32 },
+    Mode(InvalidCode),
+}
+
+impl std::fmt::Display for WalkCommandError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            WalkCommandError::NotFinite { field, value } => {
+                write!(f, "walk command: {field} must be a finite number, got {value}")
+            }
+            WalkCommandError::Mode(e) => write!(f, "walk command: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for WalkCommandError {}
+
+impl WalkCommand {
+    /// Walk at (vx, vy, yaw rate); NaN or infinite values are refused.
+    pub fn walk(
+        seq: u64,
+        vx_m_s: f32,
+        vy_m_s: f32,
+        yaw_rate_rad_s: f32,
+    ) -> Result<Self, WalkCommandError> {
+        Self {
+            seq,
+            vx_m_s,
+            vy_m_s,
+            yaw_rate_rad_s,
+            mode: WalkMode::Walk.into(),
+        }
+        .checked()
+    }
+
+    /// Stop, sit or stand (velocity zero); `Walk` here is a zero velocity.
+    pub fn mode_only(seq: u64, mode: WalkMode) -> Self {
+        Self {
+            seq,
+            vx_m_s: 0.0,
+            vy_m_s: 0.0,
+            yaw_rate_rad_s: 0.0,
+            mode: mode.into(),
+        }
+    }
+
+    /// The command as sent, if every field makes sense (a sample from
+    /// another binary may hold any bytes).
+    pub fn checked(self) -> Result<Self, WalkCommandError> {
+        for (field, value) in [
+            ("vx_m_s", self.vx_m_s),
+            ("vy_m_s", self.vy_m_s),
+            ("yaw_rate_rad_s", self.yaw_rate_rad_s),
+        ] {
+            if !value.is_finite() {
+                return Err(WalkCommandError::NotFinite { field, value });
+            }
+        }
+        self.mode.get().map_err(WalkCommandError::Mode)?;
+        Ok(self)
+    }
+
+    /// The mode; a byte naming no mode is an error.
+    pub fn mode(&self) -> Result<WalkMode, InvalidCode> {
+        self.mode.get()
+    }
+}
+
+/// What the gait makes of the walk commands, once per tick.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
+#[repr(C)]
+pub struct WalkStatus {
+    pub tick: u64,
+    /// `seq` of the command in force, or [`NEVER`] (none yet: walking
+    /// straight ahead at the default pace).
+    pub command_seq: u64,
+    /// The velocity in force since the last step boundary, after scaling
+    /// to the legs' reach (body frame).
+    pub commanded_vx_m_s: f32,
+    pub commanded_vy_m_s: f32,
+    pub commanded_yaw_rate_rad_s: f32,
+    /// The body's motion over the last leg cycles, from leg odometry
+    /// (body frame).
+    pub achieved_vx_m_s: f32,
+    pub achieved_vy_m_s: f32,
+    pub achieved_yaw_rate_rad_s: f32,
+    /// Heading the gait holds (the commanded yaw rate integrated), and its
+    /// estimate of the heading from leg odometry, since start.
+    pub target_heading_rad: f32,
+    pub estimated_heading_rad: f32,
+    /// Feet left out of the last odometry fit as slipped (bit per leg).
+    pub slipped_mask: u8,
+    pub mode: Code<GaitMode>,
+}
+
+impl WalkStatus {
+    /// The planner's mode; a byte naming no mode is an error.
+    pub fn mode(&self) -> Result<GaitMode, InvalidCode> {
+        self.mode.get()
+    }
+}
+
 /// The simulator's ground truth. For the monitor, judges and tests only:
 /// no controller may read it.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
@@ -368,5 +512,31 @@ impl BodyTarget {
                 [p.x as f32, p.y as f32, p.z as f32]
             }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_walk_command_with_nan_or_infinity_is_refused_by_name() {
+        let e = WalkCommand::walk(1, 0.01, f32::NAN, 0.0).unwrap_err();
+        assert!(
+            e.to_string().contains("vy_m_s must be a finite number"),
+            "{e}"
+        );
+        let e = WalkCommand::walk(1, 0.0, 0.0, f32::INFINITY).unwrap_err();
+        assert!(e.to_string().contains("yaw_rate_rad_s"), "{e}");
+        let ok = WalkCommand::walk(2, 0.02, -0.01, 0.1).unwrap();
+        assert_eq!(ok.mode(), Ok(WalkMode::Walk));
+    }
+
+    #[test]
+    fn a_walk_command_whose_mode_byte_names_nothing_is_refused() {
+        let mut c = WalkCommand::mode_only(3, WalkMode::Sit);
+        assert_eq!(c.checked().unwrap().mode(), Ok(WalkMode::Sit));
+        c.mode = Code::from_raw(200);
+        assert!(matches!(c.checked(), Err(WalkCommandError::Mode(_))));
     }
 }

@@ -5,7 +5,7 @@
 
 use crate::messages::{
     BodyTarget, ContactCalibration, ContactState, GaitState, JointCommand, LevelRequest,
-    ServiceStats, ServoState, SimTruth,
+    ServiceStats, ServoState, SimTruth, WalkCommand, WalkStatus,
 };
 use std::marker::PhantomData;
 
@@ -67,6 +67,10 @@ pub const GAIT_STATE: Topic<GaitState> = Topic::new("gait/state");
 pub const LEVEL_REQUEST: Topic<LevelRequest> = Topic::new("leveller/request");
 /// From the leveller, answering each request.
 pub const BODY_TARGET: Topic<BodyTarget> = Topic::new("leveller/target");
+/// From an operator (teleop, the trial's operator) to the gait planner.
+pub const WALK_COMMAND: Topic<WalkCommand> = Topic::new("walk/command");
+/// From the gait planner, once per tick: the command in force and what it achieves.
+pub const WALK_STATUS: Topic<WalkStatus> = Topic::new("walk/status");
 /// Ground truth from the simulator: for monitor, judges and tests only.
 pub const SIM_TRUTH: Topic<SimTruth> = Topic::new("sim/truth").with_buffer(TRUTH_BUFFER);
 

@@ -26,7 +26,9 @@ impl Planner {
                 f64::from(t.translation_m[1]),
                 f64::from(t.translation_m[2]),
             );
-            Step::to(self.begin_shift(rotation, r * translation))
+            // The commanded turn about the levelled body's vertical.
+            let turn = self.step_turn();
+            Step::to(self.begin_shift(rotation * turn, r * translation))
         } else if waited + 1 >= self.config.level_timeout_ticks {
             Step::to(self.finish_cycle())
         } else {

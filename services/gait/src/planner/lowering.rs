@@ -6,7 +6,7 @@
 use super::{GaitKind, Planner, PlannerEvent, Stage, Step};
 use hexapod_ipc::messages::{ContactState, NEVER};
 use hexapod_model::legs::{LegId, NUM_LEGS};
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 
 impl Planner {
     /// One tick of lowering `leg`; contacts declared after `since_tick`
@@ -76,10 +76,14 @@ impl Planner {
         }
         match self.config.kind {
             GaitKind::Adaptive => self.ask_leveller(tick),
-            GaitKind::Regular => Step::to(self.begin_shift(
-                UnitQuaternion::identity(),
-                Vector3::new(self.config.stride_m / NUM_LEGS as f64, 0.0, 0.0),
-            )),
+            GaitKind::Regular => {
+                let motion = self.steering.motion;
+                let step = motion.step_m / NUM_LEGS as f64;
+                Step::to(self.begin_shift(
+                    self.step_turn(),
+                    Vector3::new(step.x, step.y, 0.0),
+                ))
+            }
         }
     }
 }

@@ -20,9 +20,13 @@
 //! - `health`: a servo reports a sagging supply or overheating: walking
 //!   stops and the body is lowered onto the ground;
 //! - `resume`: a restarted planner picking up from the goals in force, and
-//!   the steps back to the default stance when there is no calibration.
+//!   the steps back to the default stance when there is no calibration;
+//! - `command`: walk commands, applied at each step boundary (the cycle's
+//!   step vector and turn), and standing still, sitting and standing up.
 
 mod body_shift;
+pub mod command;
+mod heading;
 mod events;
 mod health;
 mod lowering;
@@ -72,6 +76,14 @@ pub struct GaitConfig {
 }
 
 impl GaitConfig {
+    /// Ticks of one leg's step on flat ground: up, forward, down from the
+    /// lift height, a tick for the leveller, the shift. Only the first
+    /// estimate of the pace; the planner measures its own steps.
+    pub fn nominal_step_ticks(&self) -> f64 {
+        f64::from(self.up_ticks + self.forward_ticks + 1 + self.shift_ticks)
+            + self.lift_m / self.down_step_m
+    }
+
     pub fn new(kind: GaitKind) -> Self {
         Self {
             kind,
@@ -130,6 +142,12 @@ enum Stage {
     /// Walking stopped for the servos' health: the body goes down until
     /// `settled`, then holds.
     Resting {
+        settled: bool,
+    },
+    /// A stop, sit or stand was commanded: every foot down, the body
+    /// `lowered_m` below its walking height (see `command`).
+    Still {
+        lowered_m: f64,
         settled: bool,
     },
 }
@@ -209,6 +227,10 @@ pub struct Planner {
     pub blind_ticks: u64,
     /// An overloaded leg being relieved (see `health`).
     relief: Option<health::Relief>,
+    /// Walk commands and the cycle motion in force (see `command`).
+    pub steering: command::Steering,
+    /// Leg odometry and heading hold (see `heading`).
+    pub odometry: heading::Odometry,
 }
 
 impl Planner {
@@ -231,6 +253,8 @@ impl Planner {
             clipped_shifts: 0,
             blind_ticks: 0,
             relief: None,
+            steering: command::Steering::new(config.stride_m, config.nominal_step_ticks()),
+            odometry: heading::Odometry::new(false),
         }
     }
 
@@ -256,6 +280,8 @@ impl Planner {
         target: Option<&BodyTarget>,
     ) -> Output {
         let tick = state.tick;
+        self.steering.now_tick = tick;
+        self.odometry_tick(state);
         let leg = self.swing_leg();
         // Whether the contact detector has a calibration: its own word when
         // it speaks (it may have restarted without one), else whether its
@@ -307,6 +333,7 @@ impl Planner {
                 done,
             } => self.shift(&feet, rotation, origin, done),
             Stage::Resting { settled } => self.rest(tick, settled),
+            Stage::Still { lowered_m, settled } => self.still(lowered_m, settled),
         };
         self.stage = step.next;
         let mode = match step.goals {
@@ -325,6 +352,7 @@ impl Planner {
         match self.stage {
             Stage::Calibrate { .. } => GaitMode::Calibrating,
             Stage::Resting { .. } => GaitMode::Resting,
+            Stage::Still { lowered_m, .. } => self.still_mode(lowered_m),
             _ => GaitMode::Walking,
         }
     }
@@ -357,6 +385,9 @@ impl Planner {
     fn finish_cycle(&mut self) -> Stage {
         self.steps += 1;
         self.order_pos = (self.order_pos + 1) % NUM_LEGS;
+        if let Some(still) = self.at_step_boundary() {
+            return still;
+        }
         self.begin_up()
     }
 
@@ -430,8 +461,15 @@ impl Planner {
     /// Walking: the swing leg's femur first, its tibia and coxa, then the rest.
     fn swing_reads(&self) -> Vec<u8> {
         let leg = self.swing_leg();
+        let swing_femur = joint_index(leg, JointKind::Femur) as u8;
+        if matches!(self.stage, Stage::Up { .. } | Stage::Forward { .. }) {
+            // Nothing to feel for yet: the spare reads go to leg odometry.
+            let mut reads = vec![swing_femur];
+            reads.extend(self.odometry_reads());
+            return reads;
+        }
         let mut reads = vec![
-            joint_index(leg, JointKind::Femur) as u8,
+            swing_femur,
             joint_index(leg, JointKind::Tibia) as u8,
             joint_index(leg, JointKind::Coxa) as u8,
         ];

@@ -49,7 +49,7 @@ impl Planner {
         if self.to_stance.is_some() {
             stance
         } else {
-            stance + Vector3::new(self.config.stride_m / 2.0, 0.0, 0.0)
+            self.steering.motion.aim(&stance)
         }
     }
 }

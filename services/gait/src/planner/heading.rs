@@ -1,0 +1,301 @@
+//! Leg odometry and heading hold.
+//!
+//! Once per step, when the swing leg starts down, the stance feet are taken
+//! by forward kinematics of the posture after the last body shift: each
+//! joint's present angle where it was read since that shift, its goal
+//! otherwise. (At two reads a tick only the swing leg's femur is needed
+//! during up and forward, so the second read goes to the stance coxas
+//! then: see `odometry_reads`.) The feet that stood through both of two
+//! such snapshots give the body's rigid motion between them
+//! (`hexapod_model::odometry::body_motion`, a foot that disagrees marked as
+//! slipped and left out). The motions add up to an estimated pose; heading
+//! hold turns the body by part of the gap between the heading commanded
+//! (the commanded turns added up) and the heading estimated.
+
+use super::{Planner, Stage};
+use hexapod_ipc::messages::{NEVER, ServoState};
+use hexapod_model::ax12;
+use hexapod_model::kinematics::JointKind;
+use hexapod_model::legs::{LegId, NUM_JOINTS, NUM_LEGS, joint_index};
+use hexapod_model::odometry::body_motion;
+use nalgebra::{Rotation2, UnitQuaternion, Vector2, Vector3};
+use std::collections::VecDeque;
+
+/// A foot further than this from where the others say it should be has
+/// slipped.
+const SLIP_M: f64 = 0.008;
+/// Share of the heading error corrected per step.
+const HOLD_GAIN: f64 = 0.5;
+/// Largest correction per step (0.5 deg): a hold, not a turn.
+const MAX_CORRECTION_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
+/// Snapshots kept for the achieved velocity: one leg cycle.
+const HISTORY: usize = NUM_LEGS + 1;
+
+/// The stance feet after one body shift.
+#[derive(Debug, Clone)]
+struct Snapshot {
+    tick: u64,
+    /// Feet in the body frame; `None` for a leg in the air.
+    feet: [Option<Vector3<f64>>; NUM_LEGS],
+}
+
+/// An estimated pose in the frame the planner started in.
+#[derive(Debug, Clone, Copy)]
+struct Pose {
+    tick: u64,
+    position_m: Vector2<f64>,
+    heading_rad: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Odometry {
+    /// Per joint: present angle and the tick of its last fresh read.
+    present: [Option<(f64, u64)>; NUM_JOINTS],
+    last: Option<Snapshot>,
+    /// Steps already snapshotted (one snapshot per step).
+    taken_for_step: Option<u64>,
+    poses: VecDeque<Pose>,
+    /// Heading the gait should have: the commanded turns added up.
+    pub target_heading_rad: f64,
+    pub estimated_heading_rad: f64,
+    /// Turn added to the next step's by heading hold.
+    pub correction_rad: f64,
+    pub heading_hold: bool,
+    pub slipped_mask: u8,
+    /// Slipped feet seen, for the log.
+    pub slips: u64,
+}
+
+impl Odometry {
+    pub fn new(heading_hold: bool) -> Self {
+        Self {
+            present: [None; NUM_JOINTS],
+            last: None,
+            taken_for_step: None,
+            poses: VecDeque::new(),
+            target_heading_rad: 0.0,
+            estimated_heading_rad: 0.0,
+            correction_rad: 0.0,
+            heading_hold,
+            slipped_mask: 0,
+            slips: 0,
+        }
+    }
+
+    /// The body's velocity over the last leg cycle (body frame): x, y, yaw.
+    pub fn achieved_velocity(&self) -> (f64, f64, f64) {
+        let (Some(first), Some(last)) = (self.poses.front(), self.poses.back()) else {
+            return (0.0, 0.0, 0.0);
+        };
+        let dt = last.tick.saturating_sub(first.tick) as f64 * hexapod_model::TICK_S;
+        if dt <= 0.0 {
+            return (0.0, 0.0, 0.0);
+        }
+        let world = (last.position_m - first.position_m) / dt;
+        let body = Rotation2::new(-last.heading_rad) * world;
+        (body.x, body.y, (last.heading_rad - first.heading_rad) / dt)
+    }
+}
+
+impl Planner {
+    /// Keeps the fresh present angles; once per step, when the swing leg
+    /// starts down, takes the stance feet and updates the estimate.
+    pub(super) fn odometry_tick(&mut self, state: &ServoState) {
+        for (j, s) in state.servos.iter().enumerate() {
+            if s.fresh.get() && s.last_read_tick != NEVER {
+                self.odometry.present[j] = Some((ax12::units_to_rad(s.present_units), state.tick));
+            }
+        }
+        if !matches!(self.stage, Stage::Down { .. })
+            || self.odometry.taken_for_step == Some(self.steps)
+        {
+            return;
+        }
+        self.odometry.taken_for_step = Some(self.steps);
+        let since = self.steering.boundary_tick().unwrap_or(0);
+        let swing = self.swing_leg();
+        let feet = std::array::from_fn(|i| {
+            let leg = LegId::ALL[i];
+            (leg != swing).then(|| {
+                let angles: [f64; 3] = std::array::from_fn(|k| {
+                    let j = leg.index() * 3 + k;
+                    match self.odometry.present[j] {
+                        Some((rad, tick)) if tick > since => rad,
+                        _ => self.angles[j],
+                    }
+                });
+                self.robot.leg_geometry(leg).forward(&angles)
+            })
+        });
+        let snapshot = Snapshot {
+            tick: state.tick,
+            feet,
+        };
+        let planned_turn = self.steering.motion.turn_rad / NUM_LEGS as f64;
+        if let Some(previous) = self.odometry.last.replace(snapshot.clone()) {
+            self.odometry_update(&previous, &snapshot, planned_turn);
+        }
+    }
+
+    fn odometry_update(&mut self, before: &Snapshot, after: &Snapshot, planned_turn: f64) {
+        let legs: Vec<usize> = (0..NUM_LEGS)
+            .filter(|&i| before.feet[i].is_some() && after.feet[i].is_some())
+            .collect();
+        let from: Vec<Vector3<f64>> = legs.iter().filter_map(|&i| before.feet[i]).collect();
+        let to: Vec<Vector3<f64>> = legs.iter().filter_map(|&i| after.feet[i]).collect();
+        let Some(fit) = body_motion(&from, &to, SLIP_M) else {
+            return;
+        };
+        let odo = &mut self.odometry;
+        odo.slipped_mask = legs
+            .iter()
+            .zip(&fit.slipped)
+            .filter(|(_, s)| **s)
+            .fold(0u8, |m, (&i, _)| m | (1 << i));
+        odo.slips += u64::from(odo.slipped_mask.count_ones());
+        let last = odo.poses.back().copied().unwrap_or(Pose {
+            tick: before.tick,
+            position_m: Vector2::zeros(),
+            heading_rad: 0.0,
+        });
+        let t = fit.motion.translation;
+        let pose = Pose {
+            tick: after.tick,
+            position_m: last.position_m + Rotation2::new(last.heading_rad) * Vector2::new(t.x, t.y),
+            heading_rad: last.heading_rad + fit.motion.yaw_rad(),
+        };
+        if odo.poses.is_empty() {
+            odo.poses.push_back(last);
+        }
+        odo.poses.push_back(pose);
+        while odo.poses.len() > HISTORY {
+            odo.poses.pop_front();
+        }
+        odo.estimated_heading_rad = pose.heading_rad;
+        odo.target_heading_rad += planned_turn;
+        odo.correction_rad = if odo.heading_hold {
+            (HOLD_GAIN * (odo.target_heading_rad - odo.estimated_heading_rad))
+                .clamp(-MAX_CORRECTION_RAD, MAX_CORRECTION_RAD)
+        } else {
+            0.0
+        };
+    }
+
+    /// The heading-hold correction as a turn about the body's vertical.
+    pub(super) fn heading_correction(&self) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.odometry.correction_rad)
+    }
+
+    /// Reads for leg odometry while the swing leg is up or going forward:
+    /// the stance coxas (a stance leg turns in its coxa when the body
+    /// yaws), then their tibias and femurs.
+    pub(super) fn odometry_reads(&self) -> Vec<u8> {
+        let swing = self.swing_leg();
+        let stance = || LegId::ALL.into_iter().filter(move |&l| l != swing);
+        [JointKind::Coxa, JointKind::Tibia, JointKind::Femur]
+            .into_iter()
+            .flat_map(|kind| stance().map(move |l| joint_index(l, kind) as u8))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_support::*;
+    use super::super::*;
+    use super::*;
+
+    fn planner() -> Planner {
+        Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive))
+    }
+
+    fn snapshot(tick: u64, feet: &[Vector3<f64>; NUM_LEGS], air: usize) -> Snapshot {
+        Snapshot {
+            tick,
+            feet: std::array::from_fn(|i| (i != air).then_some(feet[i])),
+        }
+    }
+
+    /// Feet seen from a body that moved forward `dx` and turned `yaw`.
+    fn moved(feet: &[Vector3<f64>; NUM_LEGS], dx: f64, yaw: f64) -> [Vector3<f64>; NUM_LEGS] {
+        let r = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
+        std::array::from_fn(|i| r.inverse() * (feet[i] - Vector3::new(dx, 0.0, 0.0)))
+    }
+
+    #[test]
+    fn a_body_motion_between_snapshots_moves_the_estimate() {
+        let mut p = planner();
+        let feet = p.stance;
+        let a = snapshot(0, &feet, 0);
+        let b = snapshot(30, &moved(&feet, 0.015, 0.01), 1);
+        p.odometry_update(&a, &b, 0.0);
+        assert!((p.odometry.estimated_heading_rad - 0.01).abs() < 1e-9);
+        let (vx, vy, wz) = p.odometry.achieved_velocity();
+        let dt = 30.0 * hexapod_model::TICK_S;
+        // Forward 1.5 cm in the old frame = slightly right in the new one.
+        assert!((vx - 0.015 * 0.01f64.cos() / dt).abs() < 1e-9, "{vx}");
+        assert!((vy + 0.015 * 0.01f64.sin() / dt).abs() < 1e-9, "{vy}");
+        assert!((wz - 0.01 / dt).abs() < 1e-9);
+        assert_eq!(p.odometry.slipped_mask, 0);
+    }
+
+    #[test]
+    fn heading_hold_turns_back_against_an_unplanned_yaw_and_a_slip_is_left_out() {
+        let mut p = planner();
+        p.odometry.heading_hold = true;
+        let feet = p.stance;
+        let mut after = moved(&feet, 0.015, -0.004);
+        // LR (index 2) slid 2 cm: marked, and the fit is not pulled off.
+        after[2] += Vector3::new(0.0, 0.02, 0.0);
+        p.odometry_update(&snapshot(0, &feet, 0), &snapshot(30, &after, 1), 0.0);
+        assert_eq!(p.odometry.slipped_mask, 1 << 2);
+        assert!((p.odometry.estimated_heading_rad + 0.004).abs() < 1e-9);
+        // Half the 0.004 rad error back, within the 0.5 deg cap.
+        assert!((p.odometry.correction_rad - 0.002).abs() < 1e-9);
+        let turn = p.heading_correction();
+        assert!((turn.angle() - 0.002).abs() < 1e-9);
+        // Without heading hold nothing is corrected.
+        let mut q = planner();
+        q.odometry_update(&snapshot(0, &feet, 0), &snapshot(30, &after, 1), 0.0);
+        assert_eq!(q.odometry.correction_rad, 0.0);
+    }
+
+    #[test]
+    fn a_commanded_turn_is_no_error() {
+        let mut p = planner();
+        p.odometry.heading_hold = true;
+        let feet = p.stance;
+        let after = moved(&feet, 0.0, 0.05);
+        p.odometry_update(&snapshot(0, &feet, 0), &snapshot(30, &after, 1), 0.05);
+        assert!(p.odometry.correction_rad.abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_snapshot_takes_fresh_present_angles_and_leaves_out_the_swing_leg() {
+        let robot = RobotModel::default();
+        let mut p = planner();
+        let angles = stance_angles(&robot);
+        p.angles = angles;
+        p.stage = Stage::Down { since_tick: 5 };
+        let mut state = state_with(10, &angles);
+        for s in &mut state.servos {
+            s.last_read_tick = 10;
+        }
+        // The RM coxa reads 5 units (1.5 deg) more than its goal.
+        let rm_coxa = joint_index(LegId::RM, JointKind::Coxa);
+        state.servos[rm_coxa].present_units += 5;
+        p.odometry_tick(&state);
+        let snap = p.odometry.last.clone().expect("a snapshot");
+        assert!(snap.feet[p.swing_leg().index()].is_none());
+        let rm = snap.feet[LegId::RM.index()].unwrap();
+        let expected = robot.leg_geometry(LegId::RM).forward(&[
+            ax12::units_to_rad(state.servos[rm_coxa].present_units),
+            angles[rm_coxa + 1],
+            angles[rm_coxa + 2],
+        ]);
+        assert!((rm - expected).norm() < 1e-9);
+        // One snapshot per step.
+        p.odometry_tick(&state_with(11, &angles));
+        assert_eq!(p.odometry.last.as_ref().unwrap().tick, 10);
+    }
+}
