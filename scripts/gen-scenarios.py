@@ -115,6 +115,32 @@ seed = 7
     write("rough", text)
 
 
+def turn():
+    lines = [
+        "# A 90 deg left turn over rough ground: 0.45 m along +x, a turn on the",
+        "# spot, 0.45 m along +y to the goal line y = 0.5 m. The trial's operator",
+        "# steers through the waypoints with walk commands (it may use the true",
+        "# pose); the judge checks each is passed within 0.1 m, in order.",
+        'name = "turn"',
+        "goal_x_m = 0.45",
+        "goal_y_m = 0.5",
+        "time_limit_s = 500",
+        "friction = 0.8",
+        "",
+    ]
+    text = "\n".join(lines) + "\n"
+    text += """[heightfield]
+origin_m = [0.25, -0.4]
+size_m = [0.8, 1.3]
+cell_m = 0.05
+amplitude_m = 0.015
+seed = 11
+"""
+    for x, y in [(0.45, 0.0), (0.45, 0.25)]:
+        text += f"\n[[waypoint]]\nx_m = {x}\ny_m = {y}\n"
+    write("turn", text)
+
+
 if __name__ == "__main__":
     os.makedirs(OUT, exist_ok=True)
     flat()
@@ -122,3 +148,4 @@ if __name__ == "__main__":
     stairs()
     blocks()
     rough()
+    turn()

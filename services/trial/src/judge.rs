@@ -5,7 +5,7 @@ use hexapod_model::TICK_S;
 use hexapod_model::kinematics::JointKind;
 use hexapod_model::legs::{LegId, joint_index};
 use hexapod_model::robot::RobotModel;
-use hexapod_model::scenario::Scenario;
+use hexapod_model::scenario::{Scenario, Waypoint};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::Serialize;
 
@@ -15,6 +15,8 @@ const TIP_DEG: f64 = 45.0;
 const MAX_BODY_CONTACT_S: f64 = 2.0;
 /// Support and torque are judged once the robot has stood up and calibrated.
 const SETTLE_S: f64 = 2.0;
+/// A waypoint counts as passed when the body centre comes this close.
+pub const WAYPOINT_TOLERANCE_M: f64 = 0.1;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct TrialReport {
@@ -41,6 +43,16 @@ pub struct TrialReport {
     /// Ticks whose ground truth never reached the judge (a failure in
     /// lockstep, where every tick must be judged).
     pub missed_ticks: u64,
+    /// Length of the body centre's path over the ground.
+    pub path_m: f64,
+    /// How far the heading ended from the course's final direction (the
+    /// start heading on a straight course), per metre of path.
+    pub yaw_drift_deg_per_m: f64,
+    /// Signed distance of the body centre from the course's final line
+    /// where it crossed the goal line (left positive), or at the end.
+    pub lateral_error_m: f64,
+    /// Waypoints passed within the tolerance, in order: "k/n".
+    pub waypoints_passed: String,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -51,6 +63,16 @@ pub struct Outcome {
 
 pub struct Judge {
     goal_x_m: f64,
+    goal_y_m: Option<f64>,
+    waypoints: Vec<Waypoint>,
+    /// Waypoints passed so far (in order).
+    passed: usize,
+    start: Option<(f64, f64, f64)>,
+    y_m: f64,
+    yaw_rad: f64,
+    path_m: f64,
+    /// Lateral error where the goal line was crossed.
+    crossed_lateral_m: Option<f64>,
     time_limit_s: f64,
     stall_torque_nm: f64,
     start_x_m: Option<f64>,
@@ -82,6 +104,14 @@ impl Judge {
     pub fn new(scenario: &Scenario, time_limit_s: f64, lockstep: bool) -> Self {
         Self {
             goal_x_m: scenario.goal_x_m,
+            goal_y_m: scenario.goal_y_m,
+            waypoints: scenario.waypoints.clone(),
+            passed: 0,
+            start: None,
+            y_m: scenario.start.y_m,
+            yaw_rad: scenario.start.yaw_deg.to_radians(),
+            path_m: 0.0,
+            crossed_lateral_m: None,
             time_limit_s,
             stall_torque_nm: RobotModel::default().servo.stall_torque_nm,
             start_x_m: None,
@@ -130,10 +160,25 @@ impl Judge {
         }
         self.last_tick = Some(truth.tick);
         self.start_x_m.get_or_insert(truth.body_position_m[0]);
-        self.x_m = truth.body_position_m[0];
+        let [px, py, _] = truth.body_position_m;
+        if self.start.is_some() {
+            self.path_m += (px - self.x_m).hypot(py - self.y_m);
+        }
+        self.x_m = px;
+        self.y_m = py;
         self.time_s = self.time_offset_s + truth.time_s;
         let [x, y, z, w] = truth.body_orientation_xyzw;
         let q = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+        self.yaw_rad = q.euler_angles().2;
+        self.start.get_or_insert((px, py, self.yaw_rad));
+        if let Some(w) = self.waypoints.get(self.passed)
+            && (px - w.x_m).hypot(py - w.y_m) <= WAYPOINT_TOLERANCE_M
+        {
+            self.passed += 1;
+        }
+        if self.crossed_lateral_m.is_none() && self.goal_crossed() {
+            self.crossed_lateral_m = Some(self.lateral_m());
+        }
         let tilt = (q * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees();
         self.max_tilt_deg = self.max_tilt_deg.max(tilt);
         if truth.body_contact.get() {
@@ -180,19 +225,83 @@ impl Judge {
                 self.x_m
             ));
         }
-        if self.x_m >= self.goal_x_m {
+        if self.goal_crossed() {
+            if self.passed < self.waypoints.len() {
+                return fail(format!(
+                    "goal line crossed, but waypoint {} of {} at ({:.2}, {:.2}) m was not passed within {WAYPOINT_TOLERANCE_M} m",
+                    self.passed + 1,
+                    self.waypoints.len(),
+                    self.waypoints[self.passed].x_m,
+                    self.waypoints[self.passed].y_m
+                ));
+            }
             return Some(Outcome {
                 success: true,
                 reason: "goal line crossed".into(),
             });
         }
         if self.time_s >= self.time_limit_s {
-            return fail(format!(
-                "time limit: stuck at x = {:.2} m of {:.2} m",
-                self.x_m, self.goal_x_m
-            ));
+            return fail(match self.goal_y_m {
+                Some(goal_y) => format!(
+                    "time limit: stuck at ({:.2}, {:.2}) m, goal line y = {goal_y:.2} m, {} waypoints passed",
+                    self.x_m,
+                    self.y_m,
+                    self.waypoints_passed()
+                ),
+                None => format!(
+                    "time limit: stuck at x = {:.2} m of {:.2} m",
+                    self.x_m, self.goal_x_m
+                ),
+            });
         }
         None
+    }
+
+    /// The body centre is past the goal line.
+    fn goal_crossed(&self) -> bool {
+        match self.goal_y_m {
+            Some(goal_y) => self.y_m >= goal_y,
+            None => self.x_m >= self.goal_x_m,
+        }
+    }
+
+    /// The course's final direction: +y on a course ending at a y line,
+    /// else the start heading.
+    fn final_heading_rad(&self) -> f64 {
+        match self.goal_y_m {
+            Some(_) => std::f64::consts::FRAC_PI_2,
+            None => self.start.map_or(0.0, |s| s.2),
+        }
+    }
+
+    /// Signed distance from the course's final line (left of it positive):
+    /// x = goal_x_m on a course ending at a y line, else the line through
+    /// the last waypoint (or the start) along +x.
+    fn lateral_m(&self) -> f64 {
+        match self.goal_y_m {
+            Some(_) => self.goal_x_m - self.x_m,
+            None => {
+                let y_ref = self
+                    .waypoints
+                    .last()
+                    .map(|w| w.y_m)
+                    .or(self.start.map(|s| s.1))
+                    .unwrap_or(0.0);
+                self.y_m - y_ref
+            }
+        }
+    }
+
+    fn waypoints_passed(&self) -> String {
+        format!("{}/{}", self.passed, self.waypoints.len())
+    }
+
+    fn yaw_drift_deg_per_m(&self) -> f64 {
+        if self.path_m <= 0.0 {
+            return 0.0;
+        }
+        let error = hexapod_model::kinematics::wrap_angle(self.yaw_rad - self.final_heading_rad());
+        error.abs().to_degrees() / self.path_m
     }
 
     fn missed_reason(&self) -> String {
@@ -241,7 +350,11 @@ impl Judge {
         outcome: Outcome,
         wall_time_s: f64,
     ) -> TrialReport {
-        let distance = self.x_m - self.start_x_m.unwrap_or(self.x_m);
+        let distance = match (self.goal_y_m, self.start) {
+            (Some(_), Some(start)) => self.y_m - start.1,
+            (Some(_), None) => 0.0,
+            (None, _) => self.x_m - self.start_x_m.unwrap_or(self.x_m),
+        };
         TrialReport {
             scenario: scenario.to_string(),
             gait: gait.to_string(),
@@ -268,6 +381,10 @@ impl Judge {
             max_resume_jump_rad: 0.0,
             restarts: 0,
             missed_ticks: self.missed_ticks,
+            path_m: self.path_m,
+            yaw_drift_deg_per_m: self.yaw_drift_deg_per_m(),
+            lateral_error_m: self.crossed_lateral_m.unwrap_or_else(|| self.lateral_m()),
+            waypoints_passed: self.waypoints_passed(),
         }
     }
 }
@@ -367,6 +484,82 @@ mod tests {
             body_contact: false.into(),
             shin_contact: false.into(),
         }
+    }
+
+    fn at(tick: u64, x: f64, y: f64, yaw_deg: f64) -> SimTruth {
+        let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_deg.to_radians());
+        SimTruth {
+            body_position_m: [x, y, 0.1],
+            body_orientation_xyzw: [q.i, q.j, q.k, q.w],
+            ..truth(tick)
+        }
+    }
+
+    #[test]
+    fn yaw_drift_and_lateral_error_at_the_goal_line_from_the_truth() {
+        let mut j = judge(true);
+        // 1 m straight ahead while the heading drifts to 0.5 deg, ending
+        // 2 cm to the right; after the goal line it goes on drifting.
+        for tick in 0..=100 {
+            let s = tick as f64 / 100.0;
+            j.observe(&at(tick, s, -0.02 * s, 0.5 * s));
+        }
+        assert!(j.outcome().unwrap().success);
+        j.observe(&at(101, 1.01, -0.05, 0.5));
+        let r = j.report("flat", "adaptive", j.outcome().unwrap(), 1.0);
+        assert!((r.lateral_error_m + 0.02).abs() < 1e-9, "{}", r.lateral_error_m);
+        // Path: 1.0002 m to the line, then 3.2 cm more.
+        let path = (1.0f64 + 0.02 * 0.02).sqrt() + 0.01f64.hypot(0.03);
+        assert!((r.path_m - path).abs() < 1e-6, "{}", r.path_m);
+        assert!((r.yaw_drift_deg_per_m - 0.5 / path).abs() < 1e-6);
+        assert_eq!(r.waypoints_passed, "0/0");
+    }
+
+    fn turn_course() -> Scenario {
+        Scenario::parse(
+            "test",
+            "name = \"t\"\ngoal_x_m = 0.5\ngoal_y_m = 0.5\ntime_limit_s = 100\nfriction = 0.8\n\
+             [[waypoint]]\nx_m = 0.5\ny_m = 0.0\n[[waypoint]]\nx_m = 0.5\ny_m = 0.3\n",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn waypoints_count_only_within_the_tolerance_and_in_order() {
+        let mut j = Judge::new(&turn_course(), 100.0, true);
+        // Straight up the y axis: the second waypoint's y is reached but
+        // the first was never passed, and the goal line is crossed.
+        for tick in 0..=60 {
+            j.observe(&at(tick, 0.3, tick as f64 * 0.01, 90.0));
+        }
+        let outcome = j.outcome().unwrap();
+        assert!(!outcome.success);
+        assert!(
+            outcome.reason.contains("waypoint 1 of 2 at (0.50, 0.00) m"),
+            "{}",
+            outcome.reason
+        );
+        let r = j.report("t", "adaptive", outcome, 1.0);
+        assert_eq!(r.waypoints_passed, "0/2");
+
+        let mut j = Judge::new(&turn_course(), 100.0, true);
+        let mut tick = 0;
+        for i in 0..=50 {
+            j.observe(&at(tick, i as f64 * 0.01, 0.0, 0.0));
+            tick += 1;
+        }
+        // Turned 89 deg on the spot, then up +y 4 cm left of x = 0.5.
+        for i in 0..=55 {
+            j.observe(&at(tick, 0.54, i as f64 * 0.01, 89.0));
+            tick += 1;
+        }
+        let outcome = j.outcome().unwrap();
+        assert!(outcome.success, "{}", outcome.reason);
+        let r = j.report("t", "adaptive", outcome, 1.0);
+        assert_eq!(r.waypoints_passed, "2/2");
+        assert!((r.lateral_error_m + 0.04).abs() < 1e-9, "{}", r.lateral_error_m);
+        assert!((r.distance_m - 0.5).abs() < 1e-9);
+        assert!((r.yaw_drift_deg_per_m - 1.0 / r.path_m).abs() < 1e-6);
     }
 
     fn judge(lockstep: bool) -> Judge {

@@ -7,6 +7,7 @@
 //! JSON line. `table` runs every built-in with both gaits.
 
 mod judge;
+mod operator;
 
 use clap::{Parser, Subcommand};
 use hexapod_ipc::messages::GaitKind;
@@ -243,6 +244,13 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool, log: Log) -> Result<TrialRepor
     let commands = ipc
         .input(&topics::JOINT_COMMAND)
         .map_err(|e| e.to_string())?;
+    // On a course with waypoints an operator steers; elsewhere the robot
+    // walks straight ahead on its own and nothing is sent.
+    let mut operator = operator::Operator::for_course(&scenario);
+    let walk_commands = ipc
+        .output(&topics::WALK_COMMAND)
+        .map_err(|e| e.to_string())?;
+    let mut aiming_at = 0;
 
     // From here on every return, `?` or panic drops the supervisor, which
     // stops every process it started.
@@ -270,6 +278,18 @@ fn run_one(args: &RunArgs, shutdown: &AtomicBool, log: Log) -> Result<TrialRepor
             let new = judge.observe(&truth);
             if let (true, Some(csv)) = (new, csv.as_mut()) {
                 csv.write(&truth)?;
+            }
+            if let (true, Some(op)) = (new, operator.as_mut()) {
+                if let Some(command) = op.steer(&truth) {
+                    walk_commands.send(command).map_err(|e| e.to_string())?;
+                }
+                if op.aiming_at() != aiming_at {
+                    aiming_at = op.aiming_at();
+                    log(format!(
+                        "hexapod-trial: operator aims at course point {aiming_at} at {:.1} s simulated",
+                        judge.time_s()
+                    ));
+                }
             }
             progressed |= new;
         }

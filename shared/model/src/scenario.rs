@@ -7,12 +7,13 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// Built-in scenarios, shipped as files and compiled in.
-pub const BUILT_INS: [(&str, &str); 5] = [
+pub const BUILT_INS: [(&str, &str); 6] = [
     ("flat", include_str!("../../data/scenarios/flat.toml")),
     ("incline", include_str!("../../data/scenarios/incline.toml")),
     ("stairs", include_str!("../../data/scenarios/stairs.toml")),
     ("blocks", include_str!("../../data/scenarios/blocks.toml")),
     ("rough", include_str!("../../data/scenarios/rough.toml")),
+    ("turn", include_str!("../../data/scenarios/turn.toml")),
 ];
 
 /// Most vertices a height field may have (keeps a typo from eating memory).
@@ -24,6 +25,10 @@ pub struct Scenario {
     pub name: String,
     /// The trial succeeds when the body centre crosses x = goal_x_m.
     pub goal_x_m: f64,
+    /// A course that turns towards +y ends at the line y = goal_y_m
+    /// instead (goal_x_m is then the x the course ends on).
+    #[serde(default)]
+    pub goal_y_m: Option<f64>,
     /// Simulated seconds.
     pub time_limit_s: f64,
     /// Friction coefficient of all terrain unless a box sets its own.
@@ -33,6 +38,17 @@ pub struct Scenario {
     #[serde(default, rename = "box")]
     pub boxes: Vec<TerrainBox>,
     pub heightfield: Option<HeightfieldSpec>,
+    /// Points the body centre must pass, in order, within the judge's
+    /// tolerance. Only the trial's operator and judge read them.
+    #[serde(default, rename = "waypoint")]
+    pub waypoints: Vec<Waypoint>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Waypoint {
+    pub x_m: f64,
+    pub y_m: f64,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -104,6 +120,13 @@ impl Scenario {
 
     pub fn validate(&self) -> Result<(), Invalid> {
         config::finite("goal_x_m", self.goal_x_m)?;
+        if let Some(y) = self.goal_y_m {
+            config::finite("goal_y_m", y)?;
+        }
+        for (i, w) in self.waypoints.iter().enumerate() {
+            config::finite(&format!("waypoint[{i}].x_m"), w.x_m)?;
+            config::finite(&format!("waypoint[{i}].y_m"), w.y_m)?;
+        }
         config::positive("time_limit_s", self.time_limit_s)?;
         config::non_negative("friction", self.friction)?;
         config::finite("start.x_m", self.start.x_m)?;

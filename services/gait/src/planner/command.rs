@@ -47,7 +47,7 @@ impl CycleMotion {
     /// than `max_travel_m` in a cycle.
     pub fn within_reach(self, stance: &[Vector3<f64>; NUM_LEGS], max_travel_m: f64) -> Self {
         let travel = self.longest_foot_travel_m(stance);
-        if travel <= max_travel_m || travel <= 0.0 {
+        if travel <= max_travel_m + 1e-9 || travel <= 0.0 {
             return self;
         }
         // The travel grows about linearly with a uniform scale; a few
@@ -55,7 +55,7 @@ impl CycleMotion {
         let mut scaled = self;
         for _ in 0..4 {
             let t = scaled.longest_foot_travel_m(stance);
-            if t <= max_travel_m {
+            if t <= max_travel_m + 1e-9 {
                 break;
             }
             let k = max_travel_m / t;

@@ -288,11 +288,18 @@ mod tests {
         let snap = p.odometry.last.clone().expect("a snapshot");
         assert!(snap.feet[p.swing_leg().index()].is_none());
         let rm = snap.feet[LegId::RM.index()].unwrap();
-        let expected = robot.leg_geometry(LegId::RM).forward(&[
-            ax12::units_to_rad(state.servos[rm_coxa].present_units),
+        // Every joint of it was read: its present angles, quantised.
+        let read = |j: usize| ax12::units_to_rad(state.servos[j].present_units);
+        let expected =
+            robot
+                .leg_geometry(LegId::RM)
+                .forward(&[read(rm_coxa), read(rm_coxa + 1), read(rm_coxa + 2)]);
+        let goals = robot.leg_geometry(LegId::RM).forward(&[
+            angles[rm_coxa],
             angles[rm_coxa + 1],
             angles[rm_coxa + 2],
         ]);
+        assert!((expected - goals).norm() > 1e-3, "the coxa's 5 units show");
         assert!((rm - expected).norm() < 1e-9);
         // One snapshot per step.
         p.odometry_tick(&state_with(11, &angles));
