@@ -84,7 +84,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
         p
     };
     let mut planner = new_planner(robot);
-    let mut last_walk_seq = None;
+    let mut last_walk_mode = None;
     let mut calibration: Option<ContactCalibration> = None;
     let mut target: Option<BodyTarget> = None;
     let debug = std::env::var_os("HEXAPOD_DEBUG").is_some();
@@ -127,7 +127,9 @@ fn run(args: &Args) -> Result<(), BoxError> {
         while let Some(command) = walk_commands.next()? {
             match command.checked() {
                 Ok(c) => {
-                    if last_walk_seq != Some(c.seq) {
+                    // Logged when the mode changes (an operator may send
+                    // a new velocity every half second).
+                    if last_walk_mode != Some(c.mode.raw()) {
                         eprintln!(
                             "hexapod-gait: walk command {}: {} vx {:.3} m/s, vy {:.3} m/s, yaw rate {:.3} rad/s",
                             c.seq,
@@ -136,7 +138,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
                             c.vy_m_s,
                             c.yaw_rate_rad_s
                         );
-                        last_walk_seq = Some(c.seq);
+                        last_walk_mode = Some(c.mode.raw());
                     }
                     planner.steering.receive(c);
                 }

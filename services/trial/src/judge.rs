@@ -17,6 +17,8 @@ const MAX_BODY_CONTACT_S: f64 = 2.0;
 const SETTLE_S: f64 = 2.0;
 /// A waypoint counts as passed when the body centre comes this close.
 pub const WAYPOINT_TOLERANCE_M: f64 = 0.1;
+/// The path grows in moves of at least this much.
+const PATH_RESOLUTION_M: f64 = 0.01;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct TrialReport {
@@ -71,6 +73,8 @@ pub struct Judge {
     y_m: f64,
     yaw_rad: f64,
     path_m: f64,
+    /// Where the path was last extended.
+    path_point: Option<(f64, f64)>,
     /// Lateral error where the goal line was crossed.
     crossed_lateral_m: Option<f64>,
     time_limit_s: f64,
@@ -111,6 +115,7 @@ impl Judge {
             y_m: scenario.start.y_m,
             yaw_rad: scenario.start.yaw_deg.to_radians(),
             path_m: 0.0,
+            path_point: None,
             crossed_lateral_m: None,
             time_limit_s,
             stall_torque_nm: RobotModel::default().servo.stall_torque_nm,
@@ -161,8 +166,17 @@ impl Judge {
         self.last_tick = Some(truth.tick);
         self.start_x_m.get_or_insert(truth.body_position_m[0]);
         let [px, py, _] = truth.body_position_m;
-        if self.start.is_some() {
-            self.path_m += (px - self.x_m).hypot(py - self.y_m);
+        // The path counts centimetre moves: the body's sway within a step
+        // (millimetres each tick, back and forth) is no travel.
+        match self.path_point {
+            Some((x0, y0)) => {
+                let moved = (px - x0).hypot(py - y0);
+                if moved >= PATH_RESOLUTION_M {
+                    self.path_m += moved;
+                    self.path_point = Some((px, py));
+                }
+            }
+            None => self.path_point = Some((px, py)),
         }
         self.x_m = px;
         self.y_m = py;
@@ -508,7 +522,7 @@ mod tests {
         j.observe(&at(101, 1.01, -0.05, 0.5));
         let r = j.report("flat", "adaptive", j.outcome().unwrap(), 1.0);
         assert!((r.lateral_error_m + 0.02).abs() < 1e-9, "{}", r.lateral_error_m);
-        // Path: 1.0002 m to the line, then 3.2 cm more.
+        // Path: 1.0002 m to the line in 1 cm moves, then 3.2 cm more.
         let path = (1.0f64 + 0.02 * 0.02).sqrt() + 0.01f64.hypot(0.03);
         assert!((r.path_m - path).abs() < 1e-6, "{}", r.path_m);
         assert!((r.yaw_drift_deg_per_m - 0.5 / path).abs() < 1e-6);
@@ -558,7 +572,7 @@ mod tests {
         let r = j.report("t", "adaptive", outcome, 1.0);
         assert_eq!(r.waypoints_passed, "2/2");
         assert!((r.lateral_error_m + 0.04).abs() < 1e-9, "{}", r.lateral_error_m);
-        assert!((r.distance_m - 0.5).abs() < 1e-9);
+        assert!((r.distance_m - 0.55).abs() < 1e-9, "{}", r.distance_m);
         assert!((r.yaw_drift_deg_per_m - 1.0 / r.path_m).abs() < 1e-6);
     }
 

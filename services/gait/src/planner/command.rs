@@ -175,6 +175,12 @@ impl Planner {
         }
     }
 
+    /// Standing in the default stance, ready: the first boundary, where a
+    /// command already received takes effect (a stop before the first step).
+    pub(super) fn start_walking(&mut self) -> Stage {
+        self.at_step_boundary().unwrap_or_else(|| self.begin_up())
+    }
+
     /// The cycle motion for a commanded velocity, within the legs' reach.
     fn apply_velocity(&mut self, command: &WalkCommand) {
         let cycle_s = self.steering.cycle_s();

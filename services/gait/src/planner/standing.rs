@@ -75,7 +75,7 @@ impl Planner {
                 self.events.push(PlannerEvent::Calibrating { tick });
                 Stage::Calibrate { since_tick: tick }
             }
-            GaitKind::Regular => self.begin_up(),
+            GaitKind::Regular => self.start_walking(),
         }
     }
 
@@ -93,7 +93,7 @@ impl Planner {
                     tick,
                     mean_error_units: c.mean_error_units,
                 });
-                Step::to(self.begin_up())
+                Step::to(self.start_walking())
             }
             None => Step::to(Stage::Calibrate { since_tick }),
         }

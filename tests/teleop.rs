@@ -1,0 +1,126 @@
+//! A teleop run driven from a script: the whole system in lockstep on flat
+//! ground, `hexapod-teleop` fed script lines on stdin; the truth shows the
+//! robot walked sideways as commanded, stopped, sat down and stood up.
+
+mod common;
+
+use hexapod_ipc::messages::SimTruth;
+use hexapod_ipc::node::Ipc;
+use hexapod_ipc::topics::{SIM_TRUTH, ServiceNames};
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Waits for the teleop's next `status` line and returns its JSON.
+fn next_status(lines: &mut impl Iterator<Item = std::io::Result<String>>) -> serde_json::Value {
+    for line in lines {
+        let line = line.expect("teleop output");
+        if let Some(json) = line.strip_prefix("status ") {
+            return serde_json::from_str(json).expect("a JSON walk status");
+        }
+        assert!(line.starts_with("sent "), "unexpected teleop line {line:?}");
+    }
+    panic!("teleop ended before its status line");
+}
+
+fn latest_truth(truths: &hexapod_ipc::node::Input<SimTruth>) -> SimTruth {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut last = None;
+    while last.is_none() && Instant::now() < deadline {
+        last = truths.latest().expect("truth");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    last.expect("a truth")
+}
+
+#[test]
+fn a_scripted_teleop_walks_sideways_stops_sits_and_stands() {
+    let namespace = common::unique_namespace("teleop");
+    let log_dir = std::env::temp_dir().join(format!("hexapod-{namespace}"));
+    std::fs::create_dir_all(&log_dir).unwrap();
+    let _system = common::start_system(
+        "sim",
+        &[
+            ("scenario", "flat"),
+            ("clock", "lockstep"),
+            ("gait", "adaptive"),
+        ],
+        &namespace,
+        &log_dir,
+    );
+    let ipc = Ipc::open("teleop-test", ServiceNames::new(&namespace).unwrap()).unwrap();
+    let truths = ipc.input(&SIM_TRUTH).unwrap();
+    let child = Command::new(common::binary("hexapod-teleop"))
+        .env("HEXAPOD_NS", &namespace)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("hexapod-teleop starts");
+    let mut teleop = common::ChildGuard {
+        child,
+        name: "hexapod-teleop".into(),
+    };
+    let mut stdin = teleop.child.stdin.take().unwrap();
+    let mut lines = BufReader::new(teleop.child.stdout.take().unwrap()).lines();
+    let mut say = |line: &str| writeln!(stdin, "{line}").expect("teleop stdin");
+
+    say("until walking # calibrated, walking straight ahead on its own");
+    let status = next_status(&mut lines);
+    assert_eq!(status["command_seq"], u64::MAX, "{status}");
+    let before = latest_truth(&truths);
+
+    // Half a centimetre a second to the left, for 20 s of simulated time.
+    say("walk 0 0.005 0");
+    say("ticks 600");
+    let status = next_status(&mut lines);
+    assert_eq!(status["mode"], "walking", "{status}");
+    let commanded = status["commanded_vy_m_s"].as_f64().unwrap();
+    assert!((commanded - 0.005).abs() < 1e-4, "{status}");
+    let achieved = status["achieved_vy_m_s"].as_f64().unwrap();
+    assert!(
+        achieved > 0.002 && status["achieved_vx_m_s"].as_f64().unwrap().abs() < 0.002,
+        "{status}"
+    );
+    let walked = latest_truth(&truths);
+    let dy = walked.body_position_m[1] - before.body_position_m[1];
+    let dx = walked.body_position_m[0] - before.body_position_m[0];
+    assert!(dy > 0.04 && dx.abs() < 0.03, "dx {dx} dy {dy}");
+
+    say("stop");
+    say("until standing");
+    next_status(&mut lines);
+    let stopped = latest_truth(&truths);
+    say("ticks 90");
+    next_status(&mut lines);
+    let still = latest_truth(&truths);
+    let moved = (0..2)
+        .map(|i| (still.body_position_m[i] - stopped.body_position_m[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(moved < 0.005, "moved {moved} m while standing");
+
+    say("sit");
+    say("until sitting");
+    next_status(&mut lines);
+    say("ticks 120");
+    next_status(&mut lines);
+    let sitting = latest_truth(&truths);
+    let lowered = still.body_position_m[2] - sitting.body_position_m[2];
+    assert!(lowered > 0.04, "sat only {lowered} m lower");
+    assert!(!sitting.body_contact.get(), "the body sits above the ground");
+
+    say("stand");
+    say("until standing");
+    next_status(&mut lines);
+    let stood = latest_truth(&truths);
+    assert!(
+        (stood.body_position_m[2] - still.body_position_m[2]).abs() < 0.01,
+        "stood at {} m, was {} m",
+        stood.body_position_m[2],
+        still.body_position_m[2]
+    );
+    say("quit");
+    drop(stdin);
+    assert_eq!(teleop.wait_exit(Duration::from_secs(10)), Some(0));
+}
