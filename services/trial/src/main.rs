@@ -68,6 +68,10 @@ struct RunArgs {
     kill: Vec<(String, f64)>,
     #[command(flatten)]
     bus: BusArgs,
+    /// The gait holds its heading from leg odometry (`hexapod-gait
+    /// --heading-hold`).
+    #[arg(long)]
+    heading_hold: bool,
 }
 
 /// Which servo side a trial runs against.
@@ -194,6 +198,12 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
         )?;
         plan
     };
+    let mut plan = plan;
+    if args.heading_hold {
+        for service in plan.services.iter_mut().filter(|s| s.name == "gait") {
+            service.args.push("--heading-hold".into());
+        }
+    }
     for (name, at) in &args.kill {
         if plan.service(name).is_none() {
             return Err(format!(
@@ -399,6 +409,7 @@ fn table(time_limit: Option<f64>, bus: BusArgs, shutdown: &AtomicBool) -> Result
                     log_dir: None,
                     truth_csv: None,
                     bus,
+                    heading_hold: false,
                     kill: Vec::new(),
                 },
                 shutdown,

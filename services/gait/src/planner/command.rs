@@ -92,6 +92,11 @@ pub struct Steering {
     pub(super) now_tick: u64,
 }
 
+/// Sitting, the lowest foot is this far below the coxa plane: the 4 cm
+/// body plate's underside 3 cm above the ground, clear of it even with the
+/// servos' compliance (the health stop's rest goes down to 1 cm).
+const SIT_FOOT_DEPTH_M: f64 = 0.05;
+
 /// Smoothing of the measured step duration (fraction of a new step taken).
 const STEP_TIME_SMOOTHING: f64 = 0.3;
 
@@ -198,7 +203,7 @@ impl Planner {
     }
 
     /// Standing still, every foot down: a sit lowers the body
-    /// `rest_step_m` a tick until its lowest foot is `rest_body_height_m`
+    /// `rest_step_m` a tick until its lowest foot is `SIT_FOOT_DEPTH_M`
     /// below it (or a foot reaches a limit), a stand or a walk raises it
     /// back first; a walk then starts the next leg's step.
     pub(super) fn still(&mut self, lowered_m: f64, settled: bool) -> Step {
@@ -208,7 +213,7 @@ impl Planner {
         let cfg = self.config;
         let dz = if sit {
             let lowest_z = self.feet.iter().map(|f| f.z).fold(f64::INFINITY, f64::min);
-            (-lowest_z - cfg.rest_body_height_m).clamp(0.0, cfg.rest_step_m)
+            (-lowest_z - SIT_FOOT_DEPTH_M).clamp(0.0, cfg.rest_step_m)
         } else {
             -lowered_m.min(cfg.rest_step_m)
         };
@@ -407,7 +412,7 @@ mod tests {
         // 1 mm a tick, feet raised in the body frame, x and y kept.
         let lowest = p.feet.iter().map(|f| f.z).fold(f64::INFINITY, f64::min);
         assert!(lowered_m > 0.03, "sat {lowered_m} m in {ticks} ticks");
-        assert!(-lowest >= p.config.rest_body_height_m - 1e-9);
+        assert!((-lowest - SIT_FOOT_DEPTH_M).abs() < 1e-9, "{lowest}");
         for (f, s) in p.feet.iter().zip(&start) {
             assert!((f.x - s.x).abs() < 1e-12 && (f.y - s.y).abs() < 1e-12);
             assert!((f.z - s.z - lowered_m).abs() < 1e-9);
