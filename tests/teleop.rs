@@ -108,7 +108,10 @@ fn a_scripted_teleop_walks_sideways_stops_sits_and_stands() {
     let sitting = latest_truth(&truths);
     let lowered = still.body_position_m[2] - sitting.body_position_m[2];
     assert!(lowered > 0.04, "sat only {lowered} m lower");
-    assert!(!sitting.body_contact.get(), "the body sits above the ground");
+    assert!(
+        !sitting.body_contact.get(),
+        "the body sits above the ground"
+    );
 
     say("stand");
     say("until standing");

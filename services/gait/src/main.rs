@@ -6,13 +6,13 @@ mod planner;
 
 use clap::Parser;
 use hexapod_ipc::messages::{BodyTarget, ContactCalibration, GaitKind, GaitMode, JointCommand};
-use hexapod_ipc::wire::WireEnum;
 use hexapod_ipc::node::Ipc;
 use hexapod_ipc::service::{BoxError, TickLoop, main_of};
 use hexapod_ipc::topics::{
     BODY_TARGET, CONTACT_CALIBRATION, CONTACT_STATE, GAIT_STATE, JOINT_COMMAND, LEVEL_REQUEST,
     Process, SERVO_STATE, ServiceNames, WALK_COMMAND, WALK_STATUS,
 };
+use hexapod_ipc::wire::WireEnum;
 use hexapod_model::robot::RobotModel;
 use planner::{GaitConfig, Planner, PlannerEvent};
 use std::path::PathBuf;

@@ -34,7 +34,11 @@ pub enum Action {
     Sit,
     Stand,
     /// A velocity given outright (scripts).
-    Walk { vx: f64, vy: f64, yaw_rate: f64 },
+    Walk {
+        vx: f64,
+        vy: f64,
+        yaw_rate: f64,
+    },
     Quit,
 }
 
@@ -152,7 +156,10 @@ pub fn parse_line(line: &str) -> Result<Line, String> {
         if rest.is_empty() {
             Ok(Line::Do(action))
         } else {
-            Err(format!("{word:?} takes no arguments, got {:?}", rest.join(" ")))
+            Err(format!(
+                "{word:?} takes no arguments, got {:?}",
+                rest.join(" ")
+            ))
         }
     };
     let number = |text: &str, what: &str| -> Result<f64, String> {
@@ -235,12 +242,23 @@ mod tests {
                 yaw_rate: 0.05
             }))
         );
-        assert_eq!(parse_line("until sitting"), Ok(Line::Until("sitting".into())));
+        assert_eq!(
+            parse_line("until sitting"),
+            Ok(Line::Until("sitting".into()))
+        );
         assert_eq!(parse_line("ticks 90"), Ok(Line::Ticks(90)));
         let e = parse_line("walk 0.01 NaN 0").unwrap_err();
         assert!(e.contains("vy (m/s) must be a finite number"), "{e}");
         assert!(parse_line("walk 1").unwrap_err().contains("VX VY YAW_RATE"));
-        assert!(parse_line("jump").unwrap_err().contains("unknown command \"jump\""));
-        assert!(parse_line("sit now").unwrap_err().contains("takes no arguments"));
+        assert!(
+            parse_line("jump")
+                .unwrap_err()
+                .contains("unknown command \"jump\"")
+        );
+        assert!(
+            parse_line("sit now")
+                .unwrap_err()
+                .contains("takes no arguments")
+        );
     }
 }

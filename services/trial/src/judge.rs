@@ -521,7 +521,11 @@ mod tests {
         assert!(j.outcome().unwrap().success);
         j.observe(&at(101, 1.01, -0.05, 0.5));
         let r = j.report("flat", "adaptive", j.outcome().unwrap(), 1.0);
-        assert!((r.lateral_error_m + 0.02).abs() < 1e-9, "{}", r.lateral_error_m);
+        assert!(
+            (r.lateral_error_m + 0.02).abs() < 1e-9,
+            "{}",
+            r.lateral_error_m
+        );
         // Path: 1.0002 m to the line in 1 cm moves, then 3.2 cm more.
         let path = (1.0f64 + 0.02 * 0.02).sqrt() + 0.01f64.hypot(0.03);
         assert!((r.path_m - path).abs() < 1e-6, "{}", r.path_m);
@@ -571,7 +575,11 @@ mod tests {
         assert!(outcome.success, "{}", outcome.reason);
         let r = j.report("t", "adaptive", outcome, 1.0);
         assert_eq!(r.waypoints_passed, "2/2");
-        assert!((r.lateral_error_m + 0.04).abs() < 1e-9, "{}", r.lateral_error_m);
+        assert!(
+            (r.lateral_error_m + 0.04).abs() < 1e-9,
+            "{}",
+            r.lateral_error_m
+        );
         assert!((r.distance_m - 0.55).abs() < 1e-9, "{}", r.distance_m);
         assert!((r.yaw_drift_deg_per_m - 1.0 / r.path_m).abs() < 1e-6);
     }

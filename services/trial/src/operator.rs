@@ -46,7 +46,12 @@ impl Operator {
             return None;
         }
         let mut points = vec![Vector2::new(scenario.start.x_m, scenario.start.y_m)];
-        points.extend(scenario.waypoints.iter().map(|w| Vector2::new(w.x_m, w.y_m)));
+        points.extend(
+            scenario
+                .waypoints
+                .iter()
+                .map(|w| Vector2::new(w.x_m, w.y_m)),
+        );
         let last = *points.last().expect("a waypoint");
         points.push(match scenario.goal_y_m {
             Some(goal_y) => Vector2::new(scenario.goal_x_m, goal_y + BEYOND_GOAL_M),

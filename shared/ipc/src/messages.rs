@@ -353,7 +353,10 @@ pub struct WalkCommand {
 #[derive(Debug, Clone, PartialEq)]
 pub enum WalkCommandError {
     /// A velocity is NaN or infinite.
-    NotFinite { field: &'static str, value: f32 },
+    NotFinite {
+        field: &'static str,
+        value: f32,
+    },
     Mode(InvalidCode),
 }
 
@@ -361,7 +364,10 @@ impl std::fmt::Display for WalkCommandError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             WalkCommandError::NotFinite { field, value } => {
-                write!(f, "walk command: {field} must be a finite number, got {value}")
+                write!(
+                    f,
+                    "walk command: {field} must be a finite number, got {value}"
+                )
             }
             WalkCommandError::Mode(e) => write!(f, "walk command: {e}"),
         }

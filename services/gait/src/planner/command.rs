@@ -143,9 +143,7 @@ impl Steering {
     fn wanted(&self) -> Option<WalkMode> {
         let c = self.latest?;
         Some(match c.mode() {
-            Ok(WalkMode::Walk)
-                if c.vx_m_s == 0.0 && c.vy_m_s == 0.0 && c.yaw_rate_rad_s == 0.0 =>
-            {
+            Ok(WalkMode::Walk) if c.vx_m_s == 0.0 && c.vy_m_s == 0.0 && c.yaw_rate_rad_s == 0.0 => {
                 WalkMode::Stop
             }
             Ok(mode) => mode,
@@ -371,7 +369,8 @@ mod tests {
     #[test]
     fn stop_holds_the_feet_and_a_walk_starts_the_next_step() {
         let mut p = planner();
-        p.steering.receive(WalkCommand::mode_only(1, WalkMode::Stop));
+        p.steering
+            .receive(WalkCommand::mode_only(1, WalkMode::Stop));
         let stage = p.at_step_boundary().expect("a stop holds");
         assert_eq!(
             stage,
@@ -417,7 +416,8 @@ mod tests {
             assert!((f.x - s.x).abs() < 1e-12 && (f.y - s.y).abs() < 1e-12);
             assert!((f.z - s.z - lowered_m).abs() < 1e-9);
         }
-        p.steering.receive(WalkCommand::mode_only(2, WalkMode::Stand));
+        p.steering
+            .receive(WalkCommand::mode_only(2, WalkMode::Stand));
         let mut stage = Stage::Still {
             lowered_m,
             settled: true,

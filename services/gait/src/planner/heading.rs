@@ -192,10 +192,16 @@ impl Planner {
     pub(super) fn odometry_reads(&self) -> Vec<u8> {
         let swing = self.swing_leg();
         let stance = || LegId::ALL.into_iter().filter(move |&l| l != swing);
-        [JointKind::Coxa, JointKind::Tibia, JointKind::Femur]
+        let mut reads: Vec<u8> = [JointKind::Coxa, JointKind::Tibia, JointKind::Femur]
             .into_iter()
             .flat_map(|kind| stance().map(move |l| joint_index(l, kind) as u8))
-            .collect()
+            .collect();
+        // A servo side that reads only the head of the list (two a tick)
+        // gets a different stance coxa each tick: all five within the
+        // seven ticks of up and forward.
+        let coxas = NUM_LEGS - 1;
+        reads[..coxas].rotate_left((self.steering.now_tick % coxas as u64) as usize);
+        reads
     }
 }
 
@@ -290,10 +296,11 @@ mod tests {
         let rm = snap.feet[LegId::RM.index()].unwrap();
         // Every joint of it was read: its present angles, quantised.
         let read = |j: usize| ax12::units_to_rad(state.servos[j].present_units);
-        let expected =
-            robot
-                .leg_geometry(LegId::RM)
-                .forward(&[read(rm_coxa), read(rm_coxa + 1), read(rm_coxa + 2)]);
+        let expected = robot.leg_geometry(LegId::RM).forward(&[
+            read(rm_coxa),
+            read(rm_coxa + 1),
+            read(rm_coxa + 2),
+        ]);
         let goals = robot.leg_geometry(LegId::RM).forward(&[
             angles[rm_coxa],
             angles[rm_coxa + 1],

@@ -79,10 +79,7 @@ impl Planner {
             GaitKind::Regular => {
                 let motion = self.steering.motion;
                 let step = motion.step_m / NUM_LEGS as f64;
-                Step::to(self.begin_shift(
-                    self.step_turn(),
-                    Vector3::new(step.x, step.y, 0.0),
-                ))
+                Step::to(self.begin_shift(self.step_turn(), Vector3::new(step.x, step.y, 0.0)))
             }
         }
     }

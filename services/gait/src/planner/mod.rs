@@ -26,8 +26,8 @@
 
 mod body_shift;
 pub mod command;
-mod heading;
 mod events;
+mod heading;
 mod health;
 mod lowering;
 mod resume;
