@@ -104,6 +104,7 @@ fn run_args(job: &Job, substeps: Option<usize>) -> RunArgs {
         substeps,
         end_when_stuck: true,
         csv_row: false,
+        heading_hold: false,
     }
 }
 

@@ -9,6 +9,7 @@
 mod bench;
 mod judge;
 mod landing;
+mod operator;
 
 use clap::{Parser, Subcommand};
 use hexapod_ipc::messages::GaitKind;
@@ -102,6 +103,10 @@ pub(crate) struct RunArgs {
     /// and more than the latency timer fits is refused.
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=18))]
     reads_per_tick: Option<u8>,
+    /// The gait holds its heading from leg odometry (`hexapod-gait
+    /// --heading-hold`).
+    #[arg(long)]
+    heading_hold: bool,
 }
 
 /// Which servo side a trial runs against.
@@ -268,6 +273,11 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
     if let Some(k) = args.substeps {
         plan.add_args(TRUTH_SOURCE, &["--substeps", &k.to_string()])?;
     }
+    if args.heading_hold {
+        for service in plan.services.iter_mut().filter(|s| s.name == "gait") {
+            service.args.push("--heading-hold".into());
+        }
+    }
     for (name, at) in &args.kill {
         if plan.service(name).is_none() {
             return Err(format!(
@@ -325,6 +335,13 @@ pub(crate) fn run_one(
     // What the servos report (not the truth): their Alarm Shutdowns.
     let servo_states = ipc.input(&topics::SERVO_STATE).map_err(|e| e.to_string())?;
     let mut shutdowns = judge::Shutdowns::default();
+    // On a course with waypoints an operator steers; elsewhere the robot
+    // walks straight ahead on its own and nothing is sent.
+    let mut operator = operator::Operator::for_course(&scenario);
+    let walk_commands = ipc
+        .output(&topics::WALK_COMMAND)
+        .map_err(|e| e.to_string())?;
+    let mut aiming_at = 0;
 
     // From here on every return, `?` or panic drops the supervisor, which
     // stops every process it started.
@@ -360,6 +377,18 @@ pub(crate) fn run_one(
             let new = judge.observe(&truth);
             if let (true, Some(csv)) = (new, csv.as_mut()) {
                 csv.write(&truth)?;
+            }
+            if let (true, Some(op)) = (new, operator.as_mut()) {
+                if let Some(command) = op.steer(&truth) {
+                    walk_commands.send(command).map_err(|e| e.to_string())?;
+                }
+                if op.aiming_at() != aiming_at {
+                    aiming_at = op.aiming_at();
+                    log(format!(
+                        "hexapod-trial: operator aims at course point {aiming_at} at {:.1} s simulated",
+                        judge.time_s()
+                    ));
+                }
             }
             progressed |= new;
         }
@@ -500,6 +529,7 @@ fn table(
                     log_dir: None,
                     truth_csv: None,
                     bus,
+                    heading_hold: false,
                     kill: Vec::new(),
                     randomize: None,
                     substeps: None,

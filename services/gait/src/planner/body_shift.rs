@@ -26,7 +26,9 @@ impl Planner {
                 f64::from(t.translation_m[1]),
                 f64::from(t.translation_m[2]),
             );
-            let stage = self.begin_shift(rotation, r * translation);
+            // The commanded turn about the levelled body's vertical.
+            let turn = self.step_turn();
+            let stage = self.begin_shift(rotation * turn, r * translation);
             if !super::pattern::paced_by_servo_speed(self.config.kind) {
                 return Step::to(stage);
             }

@@ -159,8 +159,15 @@ impl Planner {
         if self.senses() {
             self.ask_leveller(tick)
         } else {
-            let share = self.config.stride_m / self.pattern.groups().len() as f64;
-            Step::to(self.begin_shift(UnitQuaternion::identity(), Vector3::new(share, 0.0, 0.0)))
+            // Open loop: the body makes the group's share of the cycle's
+            // commanded motion.
+            let share = 1.0 / self.pattern.groups().len() as f64;
+            let step = self.steering.motion.step_m * share;
+            let turn = UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                self.steering.motion.turn_rad * share,
+            );
+            Step::to(self.begin_shift(turn, Vector3::new(step.x, step.y, 0.0)))
         }
     }
 }

@@ -20,11 +20,15 @@
 //! - `health`: a servo reports a sagging supply or overheating: walking
 //!   stops and the body is lowered onto the ground;
 //! - `resume`: a restarted planner picking up from the goals in force, and
-//!   the steps back to the default stance when there is no calibration.
+//!   the steps back to the default stance when there is no calibration;
+//! - `command`: walk commands, applied at each step boundary (the cycle's
+//!   step vector and turn), and standing still, sitting and standing up.
 
 mod auto;
 mod body_shift;
+pub mod command;
 mod events;
+mod heading;
 mod health;
 mod lowering;
 mod pace;
@@ -101,6 +105,14 @@ pub struct GaitConfig {
 }
 
 impl GaitConfig {
+    /// Ticks of one leg's step on flat ground: up, forward, down from the
+    /// lift height, a tick for the leveller, the shift. Only the first
+    /// estimate of the pace; the planner measures its own steps.
+    pub fn nominal_step_ticks(&self) -> f64 {
+        f64::from(self.up_ticks + self.forward_ticks + 1 + self.shift_ticks)
+            + self.lift_m / self.down_step_m
+    }
+
     pub fn new(kind: GaitKind) -> Self {
         Self {
             kind,
@@ -172,6 +184,12 @@ enum Stage {
     /// Walking stopped for the servos' health: the body goes down until
     /// `settled`, then holds.
     Resting {
+        settled: bool,
+    },
+    /// A stop, sit or stand was commanded: every foot down, the body
+    /// `lowered_m` below its walking height (see `command`).
+    Still {
+        lowered_m: f64,
         settled: bool,
     },
 }
@@ -264,6 +282,10 @@ pub struct Planner {
     pub blind_ticks: u64,
     /// An overloaded leg being relieved (see `health`).
     relief: Option<health::Relief>,
+    /// Walk commands and the cycle motion in force (see `command`).
+    pub steering: command::Steering,
+    /// Leg odometry and heading hold (see `heading`).
+    pub odometry: heading::Odometry,
 }
 
 impl Planner {
@@ -291,6 +313,8 @@ impl Planner {
             clipped_shifts: 0,
             blind_ticks: 0,
             relief: None,
+            steering: command::Steering::new(config.stride_m, config.nominal_step_ticks()),
+            odometry: heading::Odometry::new(false),
         }
     }
 
@@ -323,6 +347,8 @@ impl Planner {
         target: Option<&BodyTarget>,
     ) -> Output {
         let tick = state.tick;
+        self.steering.now_tick = tick;
+        self.odometry_tick(state);
         // Whether the contact detector has a calibration: its own word when
         // it speaks (it may have restarted without one), else whether its
         // calibration message is here.
@@ -376,6 +402,7 @@ impl Planner {
                 done,
             } => self.shift(&feet, rotation, origin, ticks, done),
             Stage::Resting { settled } => self.rest(tick, settled),
+            Stage::Still { lowered_m, settled } => self.still(lowered_m, settled),
         };
         self.stage = step.next;
         if matches!(
@@ -400,6 +427,7 @@ impl Planner {
         match self.stage {
             Stage::Calibrate { .. } => GaitMode::Calibrating,
             Stage::Resting { .. } => GaitMode::Resting,
+            Stage::Still { lowered_m, .. } => self.still_mode(lowered_m),
             _ => GaitMode::Walking,
         }
     }
@@ -468,6 +496,11 @@ impl Planner {
                     });
                     self.pattern = chosen;
                 }
+            }
+            // A whole group stands: a step boundary, where a new walk
+            // command takes effect.
+            if let Some(still) = self.at_step_boundary() {
+                return still;
             }
         }
         self.begin_up()
@@ -586,6 +619,12 @@ impl Planner {
                 reads.push(joint_index(l, JointKind::Coxa) as u8);
             }
         };
+        if swing.len() == 1 && matches!(self.stage, Stage::Up { .. } | Stage::Forward { .. }) {
+            // A lone leg in the air has nothing to feel for yet: the spare
+            // reads go to leg odometry.
+            reads.extend(self.odometry_reads());
+            return reads;
+        }
         if swing.len() == 1 {
             rest(&mut reads);
             others(&mut reads);

@@ -74,7 +74,7 @@ impl Planner {
             self.events.push(PlannerEvent::Calibrating { tick });
             Stage::Calibrate { since_tick: tick }
         } else {
-            self.restart_pattern()
+            self.start_walking()
         }
     }
 
@@ -92,7 +92,7 @@ impl Planner {
                     tick,
                     mean_error_units: c.mean_error_units,
                 });
-                Step::to(self.restart_pattern())
+                Step::to(self.start_walking())
             }
             None => Step::to(Stage::Calibrate { since_tick }),
         }

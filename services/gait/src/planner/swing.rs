@@ -79,7 +79,12 @@ impl Planner {
         } else {
             self.config.stride_m / 2.0
         };
-        stance + Vector3::new(ahead, 0.0, 0.0)
+        // The commanded cycle motion puts the foot half of it ahead; the
+        // multi-leg patterns reach further by the same proportion.
+        let motion = self.steering.motion;
+        let reach = ahead / (self.config.stride_m / 2.0);
+        let extra = motion.step_m * ((reach - 1.0) / 2.0);
+        motion.aim(&stance) + Vector3::new(extra.x, extra.y, 0.0)
     }
 }
 
