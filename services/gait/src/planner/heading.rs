@@ -282,6 +282,7 @@ mod tests {
         let mut p = planner();
         let angles = stance_angles(&robot);
         p.angles = angles;
+        p.swing = pattern::set_of(&[LegId::LF]);
         p.stage = Stage::Down {
             since_tick: 5,
             landed: [false; NUM_LEGS],
