@@ -127,7 +127,6 @@ def turn():
         "goal_x_m = 0.45",
         "goal_y_m = 0.5",
         "time_limit_s = 500",
-        "friction = 0.8",
         "",
     ]
     text = "\n".join(lines) + "\n"

@@ -19,9 +19,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// SCHED_FIFO priority of the physics loop: above the bus master's (20),
-/// below the chain thread's (30), which must answer reads mid-step.
-const PHYSICS_PRIORITY: i32 = 25;
+/// SCHED_FIFO priority of the physics loop: below the bus master's (20),
+/// so that a physics step never delays a read and costs the tick its
+/// second one at 16 ms latency (seen at 25: one read a tick), and below
+/// the chain thread's (30), which must answer reads mid-step; above every
+/// process at normal priority.
+const PHYSICS_PRIORITY: i32 = 15;
 
 pub fn serve_pty(
     world: &mut World,
@@ -71,7 +74,7 @@ pub fn serve_pty(
     // the wall clock the bus master reads them by: on a busy machine they
     // look slower than they are, and their lag reads as contacts. Real
     // servos never wait for a CPU, so the physics asks for real-time
-    // scheduling too, just below the chain thread that answers the bus.
+    // scheduling too, below the bus master and the chain thread.
     if let Err(e) = hexapod_dynamixel::bus_timing::request_realtime_priority(PHYSICS_PRIORITY) {
         eprintln!(
             "hexapod-sim: warning: physics: {e}; on a busy machine it may fall behind real time"
