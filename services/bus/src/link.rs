@@ -291,15 +291,30 @@ mod tests {
 
     #[test]
     fn a_babbling_line_does_not_hold_the_link() {
-        let (mut link, mut bus) = pty_link();
+        let (mut link, bus) = pty_link();
         let stop = Arc::new(AtomicBool::new(false));
         let babbler_stop = stop.clone();
-        bus.set_timeout(Duration::from_millis(100)).unwrap();
+        // Non-blocking writes: a blocking one of 4096 bytes waits for room
+        // for all of them, and once the link stops reading it would wait
+        // forever (this test hung CI so). Each write fills what room there
+        // is, so the line's buffer stays full while the link reads.
+        use std::os::fd::AsRawFd;
+        let fd = bus.as_raw_fd();
+        // SAFETY: fcntl on a descriptor this test owns, flags only.
+        unsafe {
+            let flags = libc::fcntl(fd, libc::F_GETFL);
+            assert!(flags >= 0 && libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK) == 0);
+        }
         let babbler = std::thread::spawn(move || {
-            // Bytes that never form a frame, without pause: the writes
-            // block while the line's buffer is full, so it never empties.
+            // Bytes that never form a frame, without pause.
+            let noise = [0x00u8; 4096];
             while !babbler_stop.load(Ordering::Relaxed) {
-                let _ = bus.write_all(&[0x00; 4096]);
+                // SAFETY: writes from a live buffer to the fd `bus` owns.
+                let written =
+                    unsafe { libc::write(bus.as_raw_fd(), noise.as_ptr().cast(), noise.len()) };
+                if written < 0 {
+                    std::thread::yield_now();
+                }
             }
         });
         std::thread::sleep(Duration::from_millis(20));
