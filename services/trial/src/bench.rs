@@ -381,19 +381,8 @@ pub fn run(args: &BenchArgs, shutdown: &AtomicBool) -> Result<(), String> {
         return Ok(());
     }
     let csv = open_csv(&args.csv)?;
-    let bar = indicatif::ProgressBar::new(all.len() as u64).with_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} trials, {elapsed} elapsed, about {eta} left: {msg}",
-        )
-        .expect("a valid progress template"),
-    );
-    let log = |line: String| {
-        if bar.is_hidden() {
-            eprintln!("{line}");
-        } else {
-            bar.println(line);
-        }
-    };
+    let bar = crate::progress_bar(all.len() as u64);
+    let log = |line: String| crate::log_above(&bar, line);
     let queue = Mutex::new(all.into_iter());
     let csv = Mutex::new(csv);
     let rows = Mutex::new(Vec::new());

@@ -483,6 +483,26 @@ const TABLE_ROWS: &[(GaitKind, u8)] = &[
     (GaitKind::Auto, 18),
 ];
 
+/// On a terminal a bar on stderr shows how far a run of many trials has
+/// got, with the trials' lines above it; elsewhere it is hidden.
+pub(crate) fn progress_bar(trials: u64) -> indicatif::ProgressBar {
+    indicatif::ProgressBar::new(trials).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} trials, {elapsed} elapsed, about {eta} left: {msg}",
+        )
+        .expect("a valid progress template"),
+    )
+}
+
+/// A trial's line: above the bar, or on stderr as usual when it is hidden.
+pub(crate) fn log_above(bar: &indicatif::ProgressBar, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.println(line);
+    }
+}
+
 /// `gaits`: only these rows (every row when empty).
 fn table(
     time_limit: Option<f64>,
@@ -499,21 +519,8 @@ fn table(
         "| scenario | gait | reads/tick | success | reason | distance m | sim s | speed cm/s | max tilt deg | body contact s | min support legs | peak femur torque / stall | real-time factor |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    // On a terminal a bar on stderr shows how far the table has got, with
-    // the trials' lines above it; elsewhere the lines go to stderr as usual.
-    let bar = indicatif::ProgressBar::new((BUILT_INS.len() * rows.len()) as u64).with_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} trials, {elapsed} elapsed, about {eta} left: {msg}",
-        )
-        .expect("a valid progress template"),
-    );
-    let log = |line: String| {
-        if bar.is_hidden() {
-            eprintln!("{line}");
-        } else {
-            bar.println(line);
-        }
-    };
+    let bar = progress_bar((BUILT_INS.len() * rows.len()) as u64);
+    let log = |line: String| log_above(&bar, line);
     for (name, _) in BUILT_INS {
         for &(gait, row_reads) in &rows {
             // A latency timer given for the whole table decides the reads.

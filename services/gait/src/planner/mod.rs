@@ -739,17 +739,7 @@ mod tests {
             // Contact after 10 ticks of lowering.
             let touching = (down_ticks >= 10).then_some(LegId::LF);
             let c = contact(tick, touching);
-            let target = request.map(|r: LevelRequest| {
-                let feet: Vec<Vector3<f64>> = r
-                    .feet_body_m
-                    .iter()
-                    .map(|p| Vector3::new(p[0].into(), p[1].into(), p[2].into()))
-                    .collect();
-                BodyTarget::from_levelled(
-                    &hexapod_model::levelling::level(&feet, 0.1).unwrap(),
-                    r.request_id,
-                )
-            });
+            let target = request.map(levelled_answer);
             let out = planner.tick(
                 &state_with(tick, &stance),
                 Some(&c),
@@ -895,17 +885,7 @@ mod tests {
                     c.legs[leg.index()].contact_tick = tick;
                 }
             }
-            let target = request.map(|r: LevelRequest| {
-                let feet: Vec<Vector3<f64>> = r
-                    .feet_body_m
-                    .iter()
-                    .map(|p| Vector3::new(p[0].into(), p[1].into(), p[2].into()))
-                    .collect();
-                BodyTarget::from_levelled(
-                    &hexapod_model::levelling::level(&feet, 0.1).unwrap(),
-                    r.request_id,
-                )
-            });
+            let target = request.map(levelled_answer);
             let mut state = state_with(tick, &goals);
             state.reads_this_tick = 18;
             let out = planner.tick(&state, Some(&c), Some(&calibration()), target.as_ref());

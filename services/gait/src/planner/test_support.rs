@@ -1,7 +1,8 @@
 //! Hand-made inputs for the planner's unit tests.
 
 use hexapod_ipc::messages::{
-    ContactCalibration, ContactState, LegContact, NEVER, ServoReading, ServoSource, ServoState,
+    BodyTarget, ContactCalibration, ContactState, LegContact, LevelRequest, NEVER, ServoReading,
+    ServoSource, ServoState,
 };
 use hexapod_ipc::wire::Flag;
 use hexapod_model::TICK_S;
@@ -62,4 +63,18 @@ pub fn calibration() -> ContactCalibration {
         mean_error_units: 2.0,
         threshold_factor: 1.0,
     }
+}
+
+/// The leveller's answer to a request: the body 0.1 m above the plane
+/// through the requested feet (paper eqs. 2-8).
+pub fn levelled_answer(r: LevelRequest) -> BodyTarget {
+    let feet: Vec<nalgebra::Vector3<f64>> = r
+        .feet_body_m
+        .iter()
+        .map(|p| nalgebra::Vector3::new(p[0].into(), p[1].into(), p[2].into()))
+        .collect();
+    BodyTarget::from_levelled(
+        &hexapod_model::levelling::level(&feet, 0.1).unwrap(),
+        r.request_id,
+    )
 }
