@@ -29,12 +29,7 @@ const WAITING_CAPACITY: usize = 8;
 /// The pipeline delay the bus timing implies: 1 tick when the reads a tick
 /// holds end within the controllers' budget of the next tick, else 0.
 pub fn lag_ticks_for(timing: &BusTiming, read_length: u8, servos: usize) -> u64 {
-    let reads = timing
-        .reads_per_tick(TICK_S, servos, read_length)
-        .min(servos);
-    let busy_s =
-        timing.sync_write_cost_s(servos, 2) + reads as f64 * timing.read_cost_s(read_length);
-    u64::from(busy_s > TICK_S - CONTROLLER_BUDGET_S)
+    u64::from(timing.busy_s(TICK_S, servos, read_length) > TICK_S - CONTROLLER_BUDGET_S)
 }
 
 /// Commands in arrival order, and how old the ones applied were.

@@ -75,6 +75,13 @@ impl BusTiming {
         }
         (free / self.read_cost_s(length)).floor() as usize
     }
+
+    /// How long the bus is busy in a tick: the goals' SYNC_WRITE, then as
+    /// many reads of `length` bytes as fit (never more than one a servo).
+    pub fn busy_s(&self, tick_s: f64, servos: usize, length: u8) -> f64 {
+        let reads = self.reads_per_tick(tick_s, servos, length).min(servos);
+        self.sync_write_cost_s(servos, 2) + reads as f64 * self.read_cost_s(length)
+    }
 }
 
 /// Sleeps until `due`, spinning the last 200 us: a plain sleep overshoots by
@@ -172,6 +179,8 @@ mod tests {
         };
         assert!((t.read_cost_s(2) - 16e-3).abs() < 1e-9);
         assert_eq!(t.reads_per_tick(0.033, 18, 2), 2);
+        // Busy: the 0.62 ms SYNC_WRITE and two 16 ms reads.
+        assert!((t.busy_s(0.033, 18, 2) - (0.62e-3 + 32e-3)).abs() < 1e-9);
     }
 
     #[test]
@@ -183,6 +192,8 @@ mod tests {
             latency_timer_ms: 1.0,
         };
         assert_eq!(t.reads_per_tick(0.033, 18, 2), 32);
+        // 32 fit, but each of the 18 servos is read once: 0.62 + 18 ms.
+        assert!((t.busy_s(0.033, 18, 2) - (0.62e-3 + 18e-3)).abs() < 1e-9);
         // No adapter latency at all: the wire (80 us + 500 us delay + 80 us reply).
         let t = BusTiming {
             baud: 1_000_000,
