@@ -3,19 +3,23 @@
 //! in the body frame over a few ticks so that the body reaches that pose with
 //! the feet kept where they stand.
 
-use super::{Planner, Stage, Step, smooth};
+use super::{CarriedShift, Planner, Stage, Step, smooth};
 use hexapod_ipc::messages::BodyTarget;
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 impl Planner {
     /// Waits for the leveller's answer to `request_id`; after
-    /// `level_timeout_ticks` the cycle ends without levelling.
+    /// `level_timeout_ticks` the cycle ends without levelling. Gaits paced
+    /// by the servos' speed start the shift on the tick the answer comes
+    /// and, when `may_carry` (the detector keeps its calibration), lift
+    /// the next swing legs while it goes on.
     pub(super) fn await_level(
         &mut self,
         request_id: u64,
         waited: u32,
         target: Option<&BodyTarget>,
+        may_carry: bool,
     ) -> Step {
         if let Some(t) = target.filter(|t| t.request_id == request_id) {
             let r = Matrix3::from_fn(|i, j| f64::from(t.rotation[i][j]));
@@ -35,6 +39,35 @@ impl Planner {
             // Paced gaits: the shift's first tick is this one, the answer
             // came with it.
             match stage {
+                Stage::Shift {
+                    feet,
+                    rotation,
+                    origin,
+                    ticks,
+                    done: _,
+                } if may_carry && !self.boundary_would_stop() => {
+                    self.next_carry = Some(CarriedShift {
+                        feet,
+                        rotation,
+                        origin,
+                        ticks,
+                        lift_delay: 0,
+                        stopped: false,
+                    });
+                    match self.finish_cycle() {
+                        Stage::Up {
+                            from,
+                            ticks,
+                            done: 0,
+                            carry,
+                        } => self.up(&from, ticks, 0, carry),
+                        // Not reached: a cycle that walks on lifts next.
+                        other => {
+                            self.next_carry = None;
+                            Step::to(other)
+                        }
+                    }
+                }
                 Stage::Shift {
                     feet,
                     rotation,
@@ -129,7 +162,7 @@ mod tests {
         let mut p = planner();
         p.feet[0].z += 0.02;
         let other = target_for(&p, 6);
-        let step = p.await_level(7, 3, Some(&other));
+        let step = p.await_level(7, 3, Some(&other), false);
         assert_eq!(
             step.next,
             Stage::AwaitLevel {
@@ -139,7 +172,7 @@ mod tests {
         );
         let answer = target_for(&p, 7);
         let feet = p.feet;
-        let step = p.await_level(7, 4, Some(&answer));
+        let step = p.await_level(7, 4, Some(&answer), false);
         // Its first tick of the shift at once.
         assert!(matches!(step.next, Stage::Shift { done: 1, .. }));
         assert_ne!(p.feet, feet);
@@ -149,7 +182,7 @@ mod tests {
     fn without_an_answer_the_cycle_ends_after_the_timeout() {
         let mut p = planner();
         let last = p.config.level_timeout_ticks - 1;
-        let step = p.await_level(7, last, None);
+        let step = p.await_level(7, last, None, true);
         assert!(matches!(step.next, Stage::Up { done: 0, .. }));
         assert_eq!(p.steps(), 1);
         assert_eq!(p.swing_leg(), LegId::GAIT_ORDER[1]);

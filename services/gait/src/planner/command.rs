@@ -178,6 +178,15 @@ impl Planner {
         }
     }
 
+    /// Whether the next step boundary will hold the walk (a stop, sit or
+    /// stand is wanted), without making it one.
+    pub(super) fn boundary_would_stop(&self) -> bool {
+        matches!(
+            self.steering.wanted(),
+            Some(WalkMode::Stop | WalkMode::Sit | WalkMode::Stand)
+        )
+    }
+
     /// Standing in the default stance, ready: the first boundary, where a
     /// command already received takes effect (a stop before the first step).
     pub(super) fn start_walking(&mut self) -> Stage {

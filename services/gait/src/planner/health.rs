@@ -218,6 +218,7 @@ mod tests {
             from: p.feet,
             ticks: 3,
             done: 1,
+            carry: None,
         };
         p.angles = stance;
         (p, state)

@@ -153,11 +153,13 @@ enum Stage {
     Calibrate {
         since_tick: u64,
     },
-    /// The swing legs lift over `ticks` from the feet `from`.
+    /// The swing legs lift over `ticks` from the feet `from`; with
+    /// `carry`, the previous landing's body shift goes on meanwhile.
     Up {
         from: [Vector3<f64>; NUM_LEGS],
         ticks: u32,
         done: u32,
+        carry: Option<Box<CarriedShift>>,
     },
     Forward {
         from: [Vector3<f64>; NUM_LEGS],
@@ -192,6 +194,35 @@ enum Stage {
         lowered_m: f64,
         settled: bool,
     },
+}
+
+/// A body shift made by the standing legs while the next swing legs lift
+/// (gaits paced by the servos' speed): the leveller's answer to a landing
+/// and the next lift overlap instead of following each other.
+#[derive(Debug, Clone, PartialEq)]
+struct CarriedShift {
+    /// The feet when the shift began (held in the world).
+    feet: [Vector3<f64>; NUM_LEGS],
+    rotation: UnitQuaternion<f64>,
+    origin: Vector3<f64>,
+    ticks: u32,
+    /// Ticks of the shift before the swing legs start to lift: 0, or the
+    /// whole shift when the feet left standing hold the body only at its
+    /// end (see `begin_up`).
+    lift_delay: u32,
+    /// A foot could not follow: the shift ended where it was.
+    stopped: bool,
+}
+
+impl CarriedShift {
+    /// The feet, held in the world, in the body frame after `done` of
+    /// the shift's ticks.
+    fn feet_after(&self, done: u32) -> [Vector3<f64>; NUM_LEGS] {
+        let s = smooth(f64::from(done) / f64::from(self.ticks.max(1)));
+        let r_s = UnitQuaternion::identity().slerp(&self.rotation, s);
+        let o_s = self.origin * s;
+        std::array::from_fn(|i| r_s.inverse() * (self.feet[i] - o_s))
+    }
 }
 
 /// How a stage set this tick's joint goals.
@@ -272,6 +303,9 @@ pub struct Planner {
     to_stance: Option<[bool; NUM_LEGS]>,
     steps: u64,
     next_request_id: u64,
+    /// A body shift the next lift is to carry on with (set just before
+    /// the cycle ends, taken by `begin_up`).
+    next_carry: Option<CarriedShift>,
     /// Events of the tick in progress.
     events: Vec<PlannerEvent>,
     /// IK refusals, for the log.
@@ -308,6 +342,7 @@ impl Planner {
             to_stance: None,
             steps: 0,
             next_request_id: 1,
+            next_carry: None,
             events: Vec::new(),
             unreachable: 0,
             clipped_shifts: 0,
@@ -386,13 +421,18 @@ impl Planner {
             // A new leg cycle, every foot down, and the detector has no
             // calibration: back to the default stance to calibrate there.
             Stage::Up { done: 0, .. } if lost_calibration => self.recalibrate(tick),
-            Stage::Up { from, ticks, done } => self.up(&from, ticks, done),
+            Stage::Up {
+                from,
+                ticks,
+                done,
+                carry,
+            } => self.up(&from, ticks, done, carry),
             Stage::Forward { from, ticks, done } => self.forward(tick, &from, ticks, done),
             Stage::Down { since_tick, landed } => {
                 self.down(tick, since_tick, landed, contact, calibrated)
             }
             Stage::AwaitLevel { request_id, waited } => {
-                self.await_level(request_id, waited, target)
+                self.await_level(request_id, waited, target, !lost_calibration)
             }
             Stage::Shift {
                 feet,
@@ -449,14 +489,21 @@ impl Planner {
     /// The next swing starts from where the feet are: the legs of the
     /// group in turn that have not swung yet, all of them if the feet left
     /// standing hold the body (its centre at least `MIN_SUPPORT_MARGIN_M`
-    /// inside their polygon), else only the first.
+    /// inside their polygon), else only the first. With a body shift to
+    /// carry on with, they must hold it at the shift's end (where the
+    /// group would otherwise lift) and at its start too for the lift to
+    /// begin at once; else it waits for the shift.
     fn begin_up(&mut self) -> Stage {
+        let mut carry = self.next_carry.take();
         if !self.pending.contains(&true) {
             self.pending = set_of(self.pattern.groups()[self.group_pos]);
         }
         let mut swing = self.pending;
+        let end_feet = carry
+            .as_ref()
+            .map_or(self.feet, |c| c.feet_after(c.ticks));
         if members(&swing).count() > 1
-            && pattern::support_margin_m(&self.feet, &swing) < MIN_SUPPORT_MARGIN_M
+            && pattern::support_margin_m(&end_feet, &swing) < MIN_SUPPORT_MARGIN_M
         {
             let first = members(&swing).next().expect("a pending leg");
             swing = set_of(&[first]);
@@ -464,6 +511,12 @@ impl Planner {
                 leg: first,
                 pattern: self.pattern.label(),
             });
+        }
+        if let Some(c) = carry.as_mut()
+            && members(&swing).count() > 1
+            && pattern::support_margin_m(&self.feet, &swing) < MIN_SUPPORT_MARGIN_M
+        {
+            c.lift_delay = c.ticks;
         }
         self.swing = swing;
         self.liftoff = self.feet;
@@ -474,6 +527,7 @@ impl Planner {
             from: self.feet,
             ticks,
             done: 0,
+            carry: carry.map(Box::new),
         }
     }
 
@@ -920,6 +974,59 @@ mod tests {
             // The stand-up (0.8 rad/s) and the paced moves stay under the
             // limit, with a margin for the fast lowering's femur steps.
             assert!(worst <= limit * 1.05, "{kind}: a goal jumped {worst} rad");
+        }
+    }
+}
+#[cfg(test)]
+mod trace_tmp {
+    use super::test_support::*;
+    use super::*;
+    fn trace(kind: GaitKind) {
+        let robot = RobotModel::default();
+        let mut planner = Planner::new(robot.clone(), GaitConfig::new(kind));
+        let mut goals = stance_angles(&robot);
+        let mut request: Option<LevelRequest> = None;
+        let mut line = String::new();
+        for tick in 0..400u64 {
+            let mut c = contact(tick, None);
+            for leg in LegId::ALL {
+                if planner.swing[leg.index()]
+                    && planner.feet[leg.index()].z <= planner.stance[leg.index()].z + 1e-9
+                {
+                    c.legs[leg.index()].in_contact = true.into();
+                    c.legs[leg.index()].contact_tick = tick;
+                }
+            }
+            let target = request.map(levelled_answer);
+            let mut state = state_with(tick, &goals);
+            state.reads_this_tick = 18;
+            let out = planner.tick(&state, Some(&c), Some(&calibration()), target.as_ref());
+            if let Some(r) = out.level_request {
+                request = Some(r);
+            }
+            goals = std::array::from_fn(|j| f64::from(out.goals_rad[j]));
+            let ch = match &planner.stage {
+                Stage::Up { carry: Some(_), .. } => 'U',
+                Stage::Up { .. } => 'u',
+                Stage::Forward { .. } => 'f',
+                Stage::Down { .. } => 'd',
+                Stage::AwaitLevel { .. } => 'a',
+                Stage::Shift { .. } => 's',
+                _ => '.',
+            };
+            line.push(ch);
+            if ch == 'd' {
+                for leg in members(&planner.swing) {
+                    line.push_str(&format!("{:.1}", planner.feet[leg.index()].z * 1000.0 - planner.stance[leg.index()].z*1000.0));
+                }
+            }
+        }
+        eprintln!("{kind}: {line}");
+    }
+    #[test]
+    fn trace_stages() {
+        for k in [GaitKind::Adaptive, GaitKind::Tripod, GaitKind::Ripple] {
+            trace(k);
         }
     }
 }

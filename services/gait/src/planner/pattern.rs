@@ -110,7 +110,7 @@ pub fn senses(kind: GaitKind) -> bool {
 /// test asks the regular gait's, 0.385, to be 1.2 times it: `auto` at two
 /// reads a tick is that faster pentapod.)
 pub fn paced_by_servo_speed(kind: GaitKind) -> bool {
-    !matches!(kind, GaitKind::Regular | GaitKind::Adaptive)
+    !matches!(kind, GaitKind::Regular)
 }
 
 pub fn set_of(legs: &[LegId]) -> LegSet {
@@ -228,7 +228,7 @@ mod tests {
         assert!(senses(GaitKind::Tripod) && senses(GaitKind::Auto));
         assert!(!senses(GaitKind::Regular) && !senses(GaitKind::RegularTripod));
         assert!(!paced_by_servo_speed(GaitKind::Regular));
-        assert!(!paced_by_servo_speed(GaitKind::Adaptive));
+        assert!(paced_by_servo_speed(GaitKind::Adaptive));
         assert!(paced_by_servo_speed(GaitKind::Auto));
     }
 

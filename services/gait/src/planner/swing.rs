@@ -3,20 +3,62 @@
 //! itself while stepping back to the default stance).
 
 use super::pattern::{self, members};
-use super::{Planner, Stage, Step};
+use super::{CarriedShift, Planner, Stage, Step};
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::Vector3;
 
 impl Planner {
-    /// Lifts the swing legs `lift_m` above the feet `from` over `ticks`.
-    pub(super) fn up(&mut self, from: &[Vector3<f64>; NUM_LEGS], ticks: u32, done: u32) -> Step {
+    /// Lifts the swing legs `lift_m` above the feet `from` over `ticks`;
+    /// with `carry`, the standing legs meanwhile make the body shift (the
+    /// lifting legs keep to their own path in the body frame, so that no
+    /// joint goes faster than the pace of either move). The swing goes on
+    /// forward once both are done.
+    pub(super) fn up(
+        &mut self,
+        from: &[Vector3<f64>; NUM_LEGS],
+        ticks: u32,
+        done: u32,
+        mut carry: Option<Box<CarriedShift>>,
+    ) -> Step {
         let cfg = self.config;
-        let s = self.swing_progress(done, ticks);
-        for leg in members(&self.swing.clone()) {
-            let i = leg.index();
-            self.move_swing_foot(leg, from[i] + Vector3::new(0.0, 0.0, cfg.lift_m * s));
+        if let Some(c) = carry.as_deref_mut().filter(|c| !c.stopped) {
+            let moved = c.feet_after((done + 1).min(c.ticks));
+            let standing: Vec<LegId> = LegId::ALL
+                .into_iter()
+                .filter(|l| !self.swing[l.index()])
+                .collect();
+            let reachable = standing.iter().all(|&l| {
+                self.robot
+                    .leg_geometry(l)
+                    .inverse(&moved[l.index()])
+                    .is_ok()
+            });
+            if reachable {
+                for l in standing {
+                    self.feet[l.index()] = moved[l.index()];
+                }
+            } else {
+                // A pose some foot cannot follow ends the shift where it
+                // is, as a shift of its own would; a lift waiting for it
+                // starts.
+                self.clipped_shifts += 1;
+                c.stopped = true;
+                c.lift_delay = c.lift_delay.min(done);
+            }
         }
-        Step::to(if done + 1 >= ticks {
+        let delay = carry.as_ref().map_or(0, |c| c.lift_delay);
+        let shifting = carry
+            .as_ref()
+            .is_some_and(|c| !c.stopped && done + 1 < c.ticks);
+        let lifting = done + 1 < delay + ticks;
+        if let Some(k) = done.checked_sub(delay) {
+            let s = self.swing_progress(k, ticks);
+            for leg in members(&self.swing.clone()) {
+                let i = leg.index();
+                self.move_swing_foot(leg, from[i] + Vector3::new(0.0, 0.0, cfg.lift_m * s));
+            }
+        }
+        Step::to(if !lifting && !shifting {
             let top = self.feet;
             let aims = std::array::from_fn(|i| {
                 let aim = self.swing_aim(LegId::ALL[i]);
@@ -32,6 +74,7 @@ impl Planner {
                 from: *from,
                 ticks,
                 done: done + 1,
+                carry,
             }
         })
     }
@@ -106,19 +149,20 @@ mod tests {
         swinging(&mut p, &[LegId::LF]);
         let config = p.config;
         let from = p.feet;
-        let step = p.up(&from, 3, 0);
+        let step = p.up(&from, 3, 0, None);
         assert_eq!(
             step.next,
             Stage::Up {
                 from,
                 ticks: 3,
-                done: 1
+                done: 1,
+                carry: None
             }
         );
         assert!(p.feet[0].z > from[0].z && p.feet[0].z < from[0].z + config.lift_m);
         // The others stay down.
         assert_eq!(p.feet[1], from[1]);
-        let step = p.up(&from, 3, 2);
+        let step = p.up(&from, 3, 2, None);
         let top = from[0] + Vector3::new(0.0, 0.0, config.lift_m);
         assert!((p.feet[0] - top).norm() < 1e-9);
         match step.next {
