@@ -16,6 +16,7 @@ impl Planner {
     /// the next swing legs while it goes on.
     pub(super) fn await_level(
         &mut self,
+        tick: u64,
         request_id: u64,
         waited: u32,
         target: Option<&BodyTarget>,
@@ -60,7 +61,7 @@ impl Planner {
                             ticks,
                             done: 0,
                             carry,
-                        } => self.up(&from, ticks, 0, carry),
+                        } => self.up(tick, &from, ticks, 0, carry),
                         // Not reached: a cycle that walks on lifts next.
                         other => {
                             self.next_carry = None;
@@ -162,7 +163,7 @@ mod tests {
         let mut p = planner();
         p.feet[0].z += 0.02;
         let other = target_for(&p, 6);
-        let step = p.await_level(7, 3, Some(&other), false);
+        let step = p.await_level(0, 7, 3, Some(&other), false);
         assert_eq!(
             step.next,
             Stage::AwaitLevel {
@@ -172,7 +173,7 @@ mod tests {
         );
         let answer = target_for(&p, 7);
         let feet = p.feet;
-        let step = p.await_level(7, 4, Some(&answer), false);
+        let step = p.await_level(0, 7, 4, Some(&answer), false);
         // Its first tick of the shift at once.
         assert!(matches!(step.next, Stage::Shift { done: 1, .. }));
         assert_ne!(p.feet, feet);
@@ -182,7 +183,7 @@ mod tests {
     fn without_an_answer_the_cycle_ends_after_the_timeout() {
         let mut p = planner();
         let last = p.config.level_timeout_ticks - 1;
-        let step = p.await_level(7, last, None, true);
+        let step = p.await_level(0, 7, last, None, true);
         assert!(matches!(step.next, Stage::Up { done: 0, .. }));
         assert_eq!(p.steps(), 1);
         assert_eq!(p.swing_leg(), LegId::GAIT_ORDER[1]);

@@ -90,6 +90,43 @@ impl Planner {
         }
     }
 
+    /// The first fast step down of a sensing gait paced by the servos'
+    /// speed, made with the swing's last move forward: each swing leg whose
+    /// foot is still far above the ground the standing feet expect goes
+    /// down one fast step where its joints keep to the pace from the feet
+    /// `before` this tick (a 3 cm step up under the foot is still cleared:
+    /// the foot is at most 7.5 mm below its lift height).
+    pub(super) fn lower_with_swing_end(&mut self, before: &[Vector3<f64>; NUM_LEGS]) {
+        let cfg = self.config;
+        if !pattern::paced_by_servo_speed(cfg.kind) || !self.senses() || self.to_stance.is_some()
+        {
+            return;
+        }
+        let Some(ground) = self.standing_plane() else {
+            return;
+        };
+        for leg in members(&self.swing.clone()) {
+            let i = leg.index();
+            let foot = self.feet[i];
+            let until = ground.height_at(foot.x, foot.y) + cfg.fast_down_clearance_m;
+            if foot.z - cfg.down_step_m <= until {
+                continue;
+            }
+            let next = Vector3::new(foot.x, foot.y, (foot.z - self.fast_step_m(leg, foot)).max(until));
+            if self.robot.leg_geometry(leg).inverse(&next).is_err() {
+                continue;
+            }
+            self.feet[i] = next;
+            let alone = pattern::set_of(&[leg]);
+            let swing = std::mem::replace(&mut self.swing, alone);
+            let within = self.swing_within_pace(before);
+            self.swing = swing;
+            if !within {
+                self.feet[i] = foot;
+            }
+        }
+    }
+
     /// `leg` stands: logged, and how far from the expected ground it
     /// landed goes to `auto`'s choice.
     fn land(

@@ -60,6 +60,21 @@ impl Planner {
         }
     }
 
+    /// Whether every swing leg's joints moved from the feet `before` to
+    /// the feet now within `swing_speed_fraction` of the no-load speed.
+    pub(super) fn swing_within_pace(&self, before: &[Vector3<f64>; NUM_LEGS]) -> bool {
+        let limit_rad =
+            self.config.swing_speed_fraction * self.robot.servo.no_load_speed_rad_s() * TICK_S;
+        pattern::members(&self.swing).all(|leg| {
+            let geometry = self.robot.leg_geometry(leg);
+            let i = leg.index();
+            match (geometry.inverse(&before[i]), geometry.inverse(&self.feet[i])) {
+                (Ok(a), Ok(b)) => a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= limit_rad),
+                _ => false,
+            }
+        })
+    }
+
     /// The fewest ticks (at least `min_move_ticks`) in which no joint of
     /// `legs` turns faster than `fraction` of the no-load speed between two
     /// ticks of the path from `from` to `to` with progress `profile`.

@@ -12,15 +12,20 @@ impl Planner {
     /// with `carry`, the standing legs meanwhile make the body shift (the
     /// lifting legs keep to their own path in the body frame, so that no
     /// joint goes faster than the pace of either move). The swing goes on
-    /// forward once both are done.
+    /// forward once both are done; gaits paced by the servos' speed make
+    /// the swing's first step forward with the lift's last where the
+    /// joints keep to the pace (the foot is then three quarters up or
+    /// more, above a 3 cm step just ahead).
     pub(super) fn up(
         &mut self,
+        tick: u64,
         from: &[Vector3<f64>; NUM_LEGS],
         ticks: u32,
         done: u32,
         mut carry: Option<Box<CarriedShift>>,
     ) -> Step {
         let cfg = self.config;
+        let before = self.feet;
         if let Some(c) = carry.as_deref_mut().filter(|c| !c.stopped) {
             let moved = c.feet_after((done + 1).min(c.ticks));
             let standing: Vec<LegId> = LegId::ALL
@@ -64,9 +69,17 @@ impl Planner {
                 let aim = self.swing_aim(LegId::ALL[i]);
                 Vector3::new(aim.x, aim.y, top[i].z)
             });
+            let ticks = self.swing_ticks(&top, &aims, cfg.forward_ticks);
+            if pattern::paced_by_servo_speed(cfg.kind) && ticks > 1 {
+                let step = self.forward(tick, &top, ticks, 0);
+                if self.swing_within_pace(&before) {
+                    return step;
+                }
+                self.feet = top;
+            }
             Stage::Forward {
                 from: top,
-                ticks: self.swing_ticks(&top, &aims, cfg.forward_ticks),
+                ticks,
                 done: 0,
             }
         } else {
@@ -88,6 +101,7 @@ impl Planner {
         ticks: u32,
         done: u32,
     ) -> Step {
+        let before = self.feet;
         let s = self.swing_progress(done, ticks);
         for leg in members(&self.swing.clone()) {
             let i = leg.index();
@@ -96,6 +110,9 @@ impl Planner {
             self.move_swing_foot(leg, from[i] + (to - from[i]) * s);
         }
         Step::to(if done + 1 >= ticks {
+            // The goals of this tick go out with the legs' phase already
+            // down: the detector watches the first fast step too.
+            self.lower_with_swing_end(&before);
             Stage::Down {
                 since_tick: tick,
                 landed: [false; NUM_LEGS],
@@ -149,7 +166,7 @@ mod tests {
         swinging(&mut p, &[LegId::LF]);
         let config = p.config;
         let from = p.feet;
-        let step = p.up(&from, 3, 0, None);
+        let step = p.up(0, &from, 3, 0, None);
         assert_eq!(
             step.next,
             Stage::Up {
@@ -162,7 +179,7 @@ mod tests {
         assert!(p.feet[0].z > from[0].z && p.feet[0].z < from[0].z + config.lift_m);
         // The others stay down.
         assert_eq!(p.feet[1], from[1]);
-        let step = p.up(&from, 3, 2, None);
+        let step = p.up(0, &from, 3, 2, None);
         let top = from[0] + Vector3::new(0.0, 0.0, config.lift_m);
         assert!((p.feet[0] - top).norm() < 1e-9);
         match step.next {
