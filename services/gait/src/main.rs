@@ -146,12 +146,28 @@ fn run(args: &Args) -> Result<(), BoxError> {
                 Err(e) => eprintln!("hexapod-gait: ignored: {e}"),
             }
         }
-        let out = planner.tick(
+        let mut out = planner.tick(
             &state,
             contact.as_ref(),
             calibration.as_ref(),
             target.as_ref(),
         );
+        if let Some(request) = out.level_request {
+            requests.send(request)?;
+            // Give the leveller a moment: an answer within the tick starts
+            // the body shift at once (paced gaits), else it is there next tick.
+            let answer = targets.wait_for(Instant::now() + LEVEL_WAIT, |t| {
+                t.request_id == request.request_id
+            })?;
+            if let Some(a) = &answer
+                && let Some(now) = planner.level_answered(state.tick, contact.as_ref(), a)
+            {
+                let mut events = std::mem::take(&mut out.events);
+                events.extend(now.events.iter().cloned());
+                out = planner::Output { events, ..now };
+            }
+            target = answer.or(target);
+        }
         for event in out.events.iter().filter(|ev| worth_logging(ev, debug)) {
             eprintln!("hexapod-gait: {event}");
         }
@@ -161,14 +177,6 @@ fn run(args: &Args) -> Result<(), BoxError> {
         let mut command = JointCommand::new(state.tick, out.goals_rad, &out.reads);
         command.relax_mask = out.relax_mask;
         commands.send(command)?;
-        if let Some(request) = out.level_request {
-            requests.send(request)?;
-            // Give the leveller a moment, so the answer is there next tick.
-            let answer = targets.wait_for(Instant::now() + LEVEL_WAIT, |t| {
-                t.request_id == request.request_id
-            })?;
-            target = answer.or(target);
-        }
         Ok(())
     })?;
     eprintln!(

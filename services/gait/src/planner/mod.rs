@@ -391,9 +391,7 @@ impl Planner {
             Some(c) => c.calibrated.get(),
             None => calibration.is_some(),
         };
-        let lost_calibration = self.senses()
-            && self.to_stance.is_none()
-            && contact.is_some_and(|c| !c.calibrated.get());
+        let lost_calibration = self.lost_calibration(contact);
         // A servo's health stops the walk from any stage with the feet
         // known (not before or during the stand-up, whose goals are in
         // joint space).
@@ -460,6 +458,41 @@ impl Planner {
             Goals::StandingUp => GaitMode::Starting,
         };
         self.output(tick, mode, step.level_request)
+    }
+
+    /// The detector speaks and has no calibration (it restarted without
+    /// one) while this planner walks on its calibration.
+    fn lost_calibration(&self, contact: Option<&ContactState>) -> bool {
+        self.senses() && self.to_stance.is_none() && contact.is_some_and(|c| !c.calibrated.get())
+    }
+
+    /// The leveller answered this tick's request within the tick (`main`
+    /// waits for it): a gait paced by the servos' speed starts the body
+    /// shift, and the next lift with it, on this tick instead of the next.
+    /// The output replaces the one `tick` gave; `None` when `target` is
+    /// not the answer, or the gait keeps the paper's pace.
+    pub fn level_answered(
+        &mut self,
+        tick: u64,
+        contact: Option<&ContactState>,
+        target: &BodyTarget,
+    ) -> Option<Output> {
+        let Stage::AwaitLevel {
+            request_id,
+            waited,
+        } = self.stage
+        else {
+            return None;
+        };
+        if target.request_id != request_id || !pattern::paced_by_servo_speed(self.config.kind) {
+            return None;
+        }
+        let may_carry = !self.lost_calibration(contact);
+        let step = self.await_level(tick, request_id, waited, Some(target), may_carry);
+        self.stage = step.next;
+        self.solve_feet();
+        let mode = self.standing_mode();
+        Some(self.output(tick, mode, step.level_request))
     }
 
     /// Mode of a tick once standing: calibrating, walking or resting.
