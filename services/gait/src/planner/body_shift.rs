@@ -46,7 +46,7 @@ impl Planner {
                     origin,
                     ticks,
                     done: _,
-                } if may_carry && !self.boundary_would_stop() => {
+                } if may_carry && !self.boundary_would_stop() && self.pattern == super::Pattern::Pentapod => {
                     self.next_carry = Some(CarriedShift {
                         feet,
                         rotation,
