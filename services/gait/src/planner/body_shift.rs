@@ -46,7 +46,10 @@ impl Planner {
                     origin,
                     ticks,
                     done: _,
-                } if may_carry && !self.boundary_would_stop() && self.pattern == super::Pattern::Pentapod => {
+                } if may_carry
+                    && !self.boundary_would_stop()
+                    && self.pattern == super::Pattern::Pentapod =>
+                {
                     self.next_carry = Some(CarriedShift {
                         feet,
                         rotation,

@@ -98,8 +98,7 @@ impl Planner {
     /// the foot is at most 7.5 mm below its lift height).
     pub(super) fn lower_with_swing_end(&mut self, before: &[Vector3<f64>; NUM_LEGS]) {
         let cfg = self.config;
-        if !pattern::paced_by_servo_speed(cfg.kind) || !self.senses() || self.to_stance.is_some()
-        {
+        if !pattern::paced_by_servo_speed(cfg.kind) || !self.senses() || self.to_stance.is_some() {
             return;
         }
         let Some(ground) = self.standing_plane() else {
@@ -112,7 +111,11 @@ impl Planner {
             if foot.z - cfg.down_step_m <= until {
                 continue;
             }
-            let next = Vector3::new(foot.x, foot.y, (foot.z - self.fast_step_m(leg, foot)).max(until));
+            let next = Vector3::new(
+                foot.x,
+                foot.y,
+                (foot.z - self.fast_step_m(leg, foot)).max(until),
+            );
             if self.robot.leg_geometry(leg).inverse(&next).is_err() {
                 continue;
             }

@@ -477,11 +477,7 @@ impl Planner {
         contact: Option<&ContactState>,
         target: &BodyTarget,
     ) -> Option<Output> {
-        let Stage::AwaitLevel {
-            request_id,
-            waited,
-        } = self.stage
-        else {
+        let Stage::AwaitLevel { request_id, waited } = self.stage else {
             return None;
         };
         if target.request_id != request_id || !pattern::paced_by_servo_speed(self.config.kind) {
@@ -532,9 +528,7 @@ impl Planner {
             self.pending = set_of(self.pattern.groups()[self.group_pos]);
         }
         let mut swing = self.pending;
-        let end_feet = carry
-            .as_ref()
-            .map_or(self.feet, |c| c.feet_after(c.ticks));
+        let end_feet = carry.as_ref().map_or(self.feet, |c| c.feet_after(c.ticks));
         if members(&swing).count() > 1
             && pattern::support_margin_m(&end_feet, &swing) < MIN_SUPPORT_MARGIN_M
         {
@@ -994,9 +988,10 @@ mod tests {
     fn every_paced_gait_walks_without_a_goal_jump() {
         let limit =
             0.85 * RobotModel::default().servo.no_load_speed_rad_s() * hexapod_model::TICK_S;
-        // The paced gaits (the paper's pentapods keep their 3-tick lift,
-        // which asks more than the servo's speed).
+        // The paced gaits (the open-loop pentapod keeps the paper's 3-tick
+        // lift, which asks more than the servo's speed).
         for kind in [
+            GaitKind::Adaptive,
             GaitKind::Ripple,
             GaitKind::Tripod,
             GaitKind::Auto,
@@ -1009,57 +1004,84 @@ mod tests {
             assert!(worst <= limit * 1.05, "{kind}: a goal jumped {worst} rad");
         }
     }
-}
-#[cfg(test)]
-mod trace_tmp {
-    use super::test_support::*;
-    use super::*;
-    fn trace(kind: GaitKind) {
-        let robot = RobotModel::default();
-        let mut planner = Planner::new(robot.clone(), GaitConfig::new(kind));
-        let mut goals = stance_angles(&robot);
-        let mut request: Option<LevelRequest> = None;
-        let mut line = String::new();
-        for tick in 0..400u64 {
-            let mut c = contact(tick, None);
-            for leg in LegId::ALL {
-                if planner.swing[leg.index()]
-                    && planner.feet[leg.index()].z <= planner.stance[leg.index()].z + 1e-9
-                {
-                    c.legs[leg.index()].in_contact = true.into();
-                    c.legs[leg.index()].contact_tick = tick;
-                }
-            }
-            let target = request.map(levelled_answer);
-            let mut state = state_with(tick, &goals);
-            state.reads_this_tick = 18;
-            let out = planner.tick(&state, Some(&c), Some(&calibration()), target.as_ref());
-            if let Some(r) = out.level_request {
-                request = Some(r);
-            }
-            goals = std::array::from_fn(|j| f64::from(out.goals_rad[j]));
-            let ch = match &planner.stage {
-                Stage::Up { carry: Some(_), .. } => 'U',
-                Stage::Up { .. } => 'u',
-                Stage::Forward { .. } => 'f',
-                Stage::Down { .. } => 'd',
-                Stage::AwaitLevel { .. } => 'a',
-                Stage::Shift { .. } => 's',
-                _ => '.',
-            };
-            line.push(ch);
-            if ch == 'd' {
-                for leg in members(&planner.swing) {
-                    line.push_str(&format!("{:.1}", planner.feet[leg.index()].z * 1000.0 - planner.stance[leg.index()].z*1000.0));
-                }
-            }
-        }
-        eprintln!("{kind}: {line}");
+
+    /// A pentapod whose LF has just landed 4.5 cm ahead and asked the
+    /// leveller; its answer.
+    fn landed_lf() -> (Planner, BodyTarget) {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
+        p.swing = set_of(&[LegId::LF]);
+        p.pending = set_of(&[LegId::LF]);
+        p.feet[LegId::LF.index()].x += 0.045;
+        let request = p.level_request(0);
+        p.stage = Stage::AwaitLevel {
+            request_id: request.request_id,
+            waited: 0,
+        };
+        (p, levelled_answer(request))
     }
+
     #[test]
-    fn trace_stages() {
-        for k in [GaitKind::Adaptive, GaitKind::Tripod, GaitKind::Ripple] {
-            trace(k);
+    fn the_next_pentapod_leg_lifts_while_the_standing_legs_shift_the_body() {
+        let (mut p, target) = landed_lf();
+        let before = p.feet;
+        // The same shift on its own, for comparison.
+        let mut alone = Planner::new(RobotModel::default(), p.config);
+        alone.swing = p.swing;
+        alone.pending = p.pending;
+        alone.feet = p.feet;
+        alone.stage = p.stage.clone();
+        let mut shift = alone.await_level(0, 1, 0, Some(&target), false);
+        while let Stage::Shift {
+            feet,
+            rotation,
+            origin,
+            ticks,
+            done,
+        } = shift.next.clone()
+        {
+            shift = alone.shift(&feet, rotation, origin, ticks, done);
         }
+        let mut step = p.await_level(0, 1, 0, Some(&target), true);
+        // LF stands again; RR, next in the order, lifts on the same tick.
+        assert_eq!(p.steps(), 1);
+        assert_eq!(p.swing, set_of(&[LegId::RR]));
+        let rr = LegId::RR.index();
+        let mut tick = 1;
+        while let Stage::Up {
+            from,
+            ticks,
+            done,
+            carry,
+        } = step.next.clone()
+        {
+            step = p.up(tick, &from, ticks, done, carry);
+            tick += 1;
+            assert!(tick < 20);
+        }
+        assert!(matches!(
+            step.next,
+            Stage::Forward { .. } | Stage::Down { .. }
+        ));
+        // The standing feet were held in the world as the shift alone holds them.
+        for leg in LegId::ALL.iter().filter(|l| **l != LegId::RR) {
+            let i = leg.index();
+            assert!((p.feet[i] - alone.feet[i]).norm() < 1e-9, "{leg}");
+            assert!((p.feet[i] - before[i]).norm() > 1e-3, "{leg} moved");
+        }
+        // RR rose its lift height above its foothold in the body frame.
+        assert!((p.feet[rr].z - before[rr].z - p.config.lift_m).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_stop_wanted_at_the_boundary_shifts_the_body_first() {
+        let (mut p, target) = landed_lf();
+        p.steering
+            .receive(hexapod_ipc::messages::WalkCommand::mode_only(
+                1,
+                hexapod_ipc::messages::WalkMode::Stop,
+            ));
+        let step = p.await_level(0, 1, 0, Some(&target), true);
+        assert!(matches!(step.next, Stage::Shift { .. }), "{:?}", step.next);
+        assert_eq!(p.steps(), 0);
     }
 }

@@ -68,7 +68,10 @@ impl Planner {
         pattern::members(&self.swing).all(|leg| {
             let geometry = self.robot.leg_geometry(leg);
             let i = leg.index();
-            match (geometry.inverse(&before[i]), geometry.inverse(&self.feet[i])) {
+            match (
+                geometry.inverse(&before[i]),
+                geometry.inverse(&self.feet[i]),
+            ) {
                 (Ok(a), Ok(b)) => a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= limit_rad),
                 _ => false,
             }
