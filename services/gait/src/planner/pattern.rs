@@ -102,13 +102,12 @@ pub fn senses(kind: GaitKind) -> bool {
     !matches!(kind, GaitKind::Regular | GaitKind::RegularTripod)
 }
 
-/// The paper's two pentapods keep their own pace (3 ticks up, 4 forward,
-/// 2.5 mm steps down, 4 of body shift); every other gait swings as fast as
-/// the servos allow and lowers fast while far above the ground. (The
-/// adaptive pentapod paced so walked 1.6-1.7 cm/s instead of 1.2, but on
-/// the paper-claim blocks its mean femur load rose to 0.324 N m, where the
-/// test asks the regular gait's, 0.385, to be 1.2 times it: `auto` at two
-/// reads a tick is that faster pentapod.)
+/// The paper's open-loop pentapod keeps its own pace (3 ticks up, 4
+/// forward, 2.5 mm steps down, 4 of body shift); every other gait swings
+/// as fast as the servos allow and lowers fast while far above the ground.
+/// (The adaptive pentapod kept the paper's pace too until issue 11's
+/// speed target: paced, its mean femur load on the paper-claim blocks
+/// rises, see the README's "Faster gaits".)
 pub fn paced_by_servo_speed(kind: GaitKind) -> bool {
     !matches!(kind, GaitKind::Regular)
 }
