@@ -550,6 +550,11 @@ impl Planner {
         let lift = Vector3::new(0.0, 0.0, self.config.lift_m);
         let to = std::array::from_fn(|i| self.feet[i] + lift);
         let ticks = self.swing_ticks(&self.feet, &to, self.config.up_ticks);
+        if let Some(c) = carry.as_mut().filter(|c| c.lift_delay == 0) {
+            // The lift takes this long anyway: a shift as slow costs no
+            // time and asks the standing legs less.
+            c.ticks = c.ticks.max(ticks);
+        }
         Stage::Up {
             from: self.feet,
             ticks,
