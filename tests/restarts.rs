@@ -10,7 +10,9 @@ mod common;
 use common::{RunningTrial, processes_in_namespace};
 use std::time::{Duration, Instant};
 
-const ROUGH: &str = "name = \"restart-rough\"\ngoal_x_m = 0.25\ntime_limit_s = 90\nfriction = 0.8\n\
+/// The goal lies past the last kill (16 s) at the faster pentapod's pace
+/// too (about 2 cm/s: 0.25 m were crossed at 14 s).
+const ROUGH: &str = "name = \"restart-rough\"\ngoal_x_m = 0.45\ntime_limit_s = 90\nfriction = 0.8\n\
                      [heightfield]\norigin_m = [-0.5, -0.6]\nsize_m = [1.4, 1.2]\ncell_m = 0.05\namplitude_m = 0.015\nseed = 5\n";
 
 fn trial(extra: &[&str]) -> serde_json::Value {
