@@ -8,6 +8,9 @@ use hexapod_ipc::messages::BodyTarget;
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
+/// Landings this close to the expected ground count as smooth ground.
+const SMOOTH_GROUND_M: f64 = 0.01;
+
 impl Planner {
     /// Waits for the leveller's answer to `request_id`; after
     /// `level_timeout_ticks` the cycle ends without levelling. Gaits paced
@@ -46,10 +49,7 @@ impl Planner {
                     origin,
                     ticks,
                     done: _,
-                } if may_carry
-                    && !self.boundary_would_stop()
-                    && self.pattern == super::Pattern::Pentapod =>
-                {
+                } if may_carry && !self.boundary_would_stop() && self.may_carry_shift() => {
                     self.next_carry = Some(CarriedShift {
                         feet,
                         rotation,
@@ -89,6 +89,15 @@ impl Planner {
                 waited: waited + 1,
             })
         }
+    }
+
+    /// Whether the next lift may go with the body shift: always for the
+    /// pentapod (five legs carry it), for the multi-leg gaits only where
+    /// the last landings met the ground within `SMOOTH_GROUND_M` of where
+    /// the standing feet expected it (on three legs over rough ground the
+    /// tripod's femurs reached 0.72 of stall).
+    fn may_carry_shift(&self) -> bool {
+        self.pattern == super::Pattern::Pentapod || self.chooser.surprise_m() < SMOOTH_GROUND_M
     }
 
     /// A body move to `rotation` about, and `origin` from, the current body
