@@ -1089,4 +1089,35 @@ mod tests {
         assert!(matches!(step.next, Stage::Shift { .. }), "{:?}", step.next);
         assert_eq!(p.steps(), 0);
     }
+
+    #[test]
+    fn a_tripod_lifts_during_the_shift_only_on_ground_that_proved_smooth() {
+        for (surprise_m, carried) in [(0.002, true), (0.015, false)] {
+            let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Tripod));
+            let group = [LegId::LF, LegId::LR, LegId::RM];
+            p.swing = set_of(&group);
+            p.pending = set_of(&group);
+            for leg in group {
+                p.feet[leg.index()].x += 0.03;
+            }
+            p.chooser.observe_landing(surprise_m);
+            let request = p.level_request(0);
+            p.stage = Stage::AwaitLevel {
+                request_id: request.request_id,
+                waited: 0,
+            };
+            let step = p.await_level(0, 1, 0, Some(&levelled_answer(request)), true);
+            assert_eq!(
+                matches!(step.next, Stage::Up { .. } | Stage::Forward { .. }),
+                carried,
+                "{surprise_m}: {:?}",
+                step.next
+            );
+            assert_eq!(
+                matches!(step.next, Stage::Shift { .. }),
+                !carried,
+                "{surprise_m}"
+            );
+        }
+    }
 }
