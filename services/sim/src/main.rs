@@ -298,5 +298,15 @@ fn run(args: &Args) -> Result<(), BoxError> {
         summary.rejected_goals,
         summary.late_ticks
     );
+    if args.clock == ClockArg::Lockstep && summary.ticks > 0 {
+        // Where a lockstep tick's wall time went.
+        let per_tick_ms = |d: std::time::Duration| d.as_secs_f64() * 1e3 / summary.ticks as f64;
+        eprintln!(
+            "hexapod-sim: lockstep wall time per tick: {:.3} ms simulating ({:.3} ms of it in rapier), {:.3} ms waiting for the controllers' answers",
+            per_tick_ms(summary.stepping),
+            per_tick_ms(world.rapier_time()),
+            per_tick_ms(summary.waiting)
+        );
+    }
     Ok(())
 }

@@ -74,6 +74,10 @@ pub struct ServeSummary {
     pub ticks: u64,
     pub rejected_goals: u64,
     pub late_ticks: u64,
+    /// Lockstep: wall time spent simulating ticks (physics, servo model,
+    /// reads, publishing) and waiting for the controllers' answers.
+    pub stepping: Duration,
+    pub waiting: Duration,
 }
 
 /// The simulated robot as the servo side: the world, what its servos
@@ -325,12 +329,17 @@ fn serve_lockstep(
         if let Some(stopped) = side.done(options, shutdown) {
             return Ok(stopped);
         }
-        let Some(command) = side.wait_for_answer(shutdown)? else {
+        let waited = Instant::now();
+        let answer = side.wait_for_answer(shutdown)?;
+        side.summary.waiting += waited.elapsed();
+        let Some(command) = answer else {
             return Ok(Stopped::Shutdown);
         };
         let started = Instant::now();
         side.step(Some(command))?;
-        side.stats.report(side.tick, started.elapsed())?;
+        let cycle = started.elapsed();
+        side.summary.stepping += cycle;
+        side.stats.report(side.tick, cycle)?;
     }
 }
 

@@ -107,6 +107,8 @@ pub struct World {
     settings: PhysicsSettings,
     time_s: f64,
     steps: u64,
+    /// Wall time spent inside rapier's step (where a tick's time goes).
+    rapier_time: std::time::Duration,
 }
 
 /// Gap left under the lowest foot when the robot is placed, so that it
@@ -182,6 +184,7 @@ impl World {
             settings,
             time_s: 0.0,
             steps: 0,
+            rapier_time: std::time::Duration::ZERO,
         };
         world.configure_servo_dofs();
         let angles: Vec<f64> = stance.iter().flatten().copied().collect();
@@ -357,6 +360,11 @@ impl World {
         self.steps
     }
 
+    /// Wall time spent in rapier's steps so far.
+    pub fn rapier_time(&self) -> std::time::Duration {
+        self.rapier_time
+    }
+
     pub fn robot(&self) -> &RobotModel {
         &self.robot
     }
@@ -426,7 +434,9 @@ impl World {
     pub fn step_physics(&mut self, tick: &mut TickInProgress) {
         let dt = f64::from(self.physics.integration_parameters.dt);
         self.apply_drives(&mut tick.settings, &mut tick.applied);
+        let started = std::time::Instant::now();
         self.physics.step();
+        self.rapier_time += started.elapsed();
         self.steps += 1;
         tick.steps += 1;
         let ambient_c = f64::from(self.robot.servo.ambient_temperature_c);
