@@ -1,12 +1,20 @@
-//! How fast the simulator runs: `cargo bench --bench sim_speed`.
+//! How fast the simulator runs: `cargo bench --bench sim_speed [-- --substeps 6,11] [-- --trial-only]`.
 //!
-//! 1. Physics alone, in this process: each built-in scenario, the robot
-//!    holding its stance, single-threaded.
+//! 1. Physics alone, in the `hexapod-sim` process: each built-in scenario,
+//!    the robot holding its stance (`--stand 10`), single-threaded.
 //! 2. The `hexapod-sim` process in lockstep, pinned to one core, driven
 //!    through iceoryx2 by this process (on the other core) that answers
 //!    every state at once: the real-time factor the sim process reaches alone.
+//! 3. A whole lockstep trial, `hexapod-trial run --scenario flat --gait
+//!    adaptive` (the sim, the three controllers and the judge): its
+//!    real-time factor, the CPU time of all its processes, and where the
+//!    sim's wall time went (its own stop line).
 //!
-//! Prints figures; the target is at least 5x real time on one core.
+//! With `--substeps K1,K2,...` every figure is measured at each step size in
+//! turn, back to back (A/B pairs at similar load); by default at the
+//! simulator's default. Each figure carries the load average at its end:
+//! real-time factors are only comparable at similar load. Prints figures;
+//! the target is at least 10x real time for the whole trial, alone.
 
 use hexapod_ipc::messages::JointCommand;
 use hexapod_ipc::node::Ipc;
@@ -16,19 +24,45 @@ use hexapod_model::TICK_S;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-fn stand_figures(scenario: &str) -> serde_json::Value {
+/// The 1-minute load average, for the figure next to it.
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "?".into())
+}
+
+/// CPU time (user + system) of every child process waited for so far,
+/// grandchildren included when their parent waited for them.
+fn children_cpu_s() -> f64 {
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: getrusage only writes the struct it is given.
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut usage) };
+    assert_eq!(rc, 0, "getrusage");
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    s(usage.ru_utime) + s(usage.ru_stime)
+}
+
+fn substeps_args(substeps: Option<usize>) -> Vec<String> {
+    substeps
+        .map(|k| vec!["--substeps".to_string(), k.to_string()])
+        .unwrap_or_default()
+}
+
+fn stand_figures(scenario: &str, substeps: Option<usize>) -> serde_json::Value {
     let out = Command::new("taskset")
         .args(["-c", "0"])
         .arg(binary_path("hexapod-sim"))
         .args(["--scenario", scenario, "--stand", "10"])
+        .args(substeps_args(substeps))
         .output()
         .expect("hexapod-sim runs (build the workspace in release first)");
     let text = String::from_utf8_lossy(&out.stdout);
     serde_json::from_str(text.lines().last().unwrap_or("{}")).expect("stand report")
 }
 
-fn lockstep_factor(ticks: u64) -> (f64, f64) {
-    let ns = format!("bench-{}", std::process::id());
+fn lockstep_factor(ticks: u64, substeps: Option<usize>) -> (f64, f64) {
+    let ns = format!("bench-{}-{}", std::process::id(), substeps.unwrap_or(0));
     let log_dir = std::env::temp_dir().join(format!("hexapod-{ns}"));
     // The system file's lockstep simulator alone (this process answers for
     // the controllers), pinned to core 0 by taskset.
@@ -42,6 +76,9 @@ fn lockstep_factor(ticks: u64) -> (f64, f64) {
             ],
         )
         .expect("the sim mode plans");
+    let extra = substeps_args(substeps);
+    let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+    plan.add_args("sim", &extra).expect("the plan has a sim");
     plan.services.retain(|s| s.name == "sim");
     let sim = &mut plan.services[0];
     let mut argv = vec!["-c".to_string(), "0".to_string()];
@@ -64,6 +101,7 @@ fn lockstep_factor(ticks: u64) -> (f64, f64) {
             }
         }
         let Some(state) = state else {
+            // Wakes on the sim's event; the timeout only bounds a lost one.
             states.wait(Duration::from_millis(5)).unwrap();
             continue;
         };
@@ -83,26 +121,101 @@ fn lockstep_factor(ticks: u64) -> (f64, f64) {
     (factor, wall / ticks as f64 * 1e3)
 }
 
+/// What one whole trial showed.
+struct TrialFigures {
+    report: serde_json::Value,
+    cpu_s: f64,
+    sim_breakdown: String,
+}
+
+fn whole_trial(substeps: Option<usize>) -> TrialFigures {
+    let log_dir = std::env::temp_dir().join(format!(
+        "hexapod-sim-speed-{}-{}",
+        std::process::id(),
+        substeps.unwrap_or(0)
+    ));
+    let cpu_before = children_cpu_s();
+    let out = Command::new(binary_path("hexapod-trial"))
+        .args(["run", "--scenario", "flat", "--gait", "adaptive", "--log-dir"])
+        .arg(&log_dir)
+        .args(substeps_args(substeps))
+        .output()
+        .expect("hexapod-trial runs (build the workspace in release first)");
+    let cpu_s = children_cpu_s() - cpu_before;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let report = serde_json::from_str(text.lines().last().unwrap_or("{}")).expect("trial report");
+    let sim_breakdown = std::fs::read_to_string(log_dir.join("sim.log"))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| l.strip_prefix("hexapod-sim: lockstep wall time per tick: "))
+        .last()
+        .unwrap_or("?")
+        .to_string();
+    TrialFigures {
+        report,
+        cpu_s,
+        sim_breakdown,
+    }
+}
+
+fn parse_substeps(args: &[String]) -> Vec<Option<usize>> {
+    match args.iter().position(|a| a == "--substeps") {
+        Some(i) => args
+            .get(i + 1)
+            .expect("--substeps K1,K2,...")
+            .split(',')
+            .map(|k| Some(k.trim().parse().expect("--substeps: whole numbers")))
+            .collect(),
+        None => vec![None],
+    }
+}
+
 fn main() {
-    if std::env::args().any(|a| a == "--list") {
+    let args: Vec<String> = std::env::args().collect();
+    if args.iter().any(|a| a == "--list") {
         return;
     }
-    println!(
-        "hexapod-sim speed, physics defaults (11 steps of 3 ms per 33 ms tick, 4 solver iterations)"
-    );
-    println!("| scenario | stand 10 s: steps/s | real-time factor |");
-    println!("|---|---|---|");
-    for scenario in ["flat", "incline", "stairs", "blocks", "rough"] {
-        let r = stand_figures(scenario);
+    let trial_only = args.iter().any(|a| a == "--trial-only");
+    let step_sizes = parse_substeps(&args);
+    println!("hexapod-sim speed (steps/tick: physics steps per 33 ms tick)");
+    println!("| steps/tick | solver iterations | what | real-time factor | detail | load average |");
+    println!("|---|---|---|---|---|---|");
+    for &substeps in &step_sizes {
+        // The settings in force, as the simulator reports them.
+        let flat = stand_figures("flat", substeps);
+        let (k, iterations) = (
+            flat["substeps"].as_u64().unwrap_or(0),
+            flat["solver_iterations"].as_u64().unwrap_or(0),
+        );
+        if !trial_only {
+            for scenario in ["flat", "incline", "stairs", "blocks", "rough"] {
+                let r = stand_figures(scenario, substeps);
+                println!(
+                    "| {k} | {iterations} | stand 10 s, {scenario}, one core | {:.1}x | {:.0} physics steps/s | {} |",
+                    r["realtime_factor"].as_f64().unwrap_or(f64::NAN),
+                    r["steps_per_s"].as_f64().unwrap_or(f64::NAN),
+                    load_average()
+                );
+            }
+            let ticks = 3000;
+            let (factor, ms_per_tick) = lockstep_factor(ticks, substeps);
+            println!(
+                "| {k} | {iterations} | sim process alone in lockstep, rough, one core, {ticks} ticks answered over iceoryx2 | {factor:.1}x | {ms_per_tick:.2} ms per tick | {} |",
+                load_average()
+            );
+        }
+        let t = whole_trial(substeps);
+        let sim_s = t.report["sim_time_s"].as_f64().unwrap_or(f64::NAN);
         println!(
-            "| {scenario} | {:.0} | {:.1}x |",
-            r["steps_per_s"].as_f64().unwrap_or(f64::NAN),
-            r["realtime_factor"].as_f64().unwrap_or(f64::NAN)
+            "| {k} | {iterations} | whole trial, flat, adaptive (sim, contact, gait, leveller, judge) | {:.1}x | {} in {:.1} s simulated, {:.1} s wall; CPU of all its processes {:.1} s ({:.1} simulated s per CPU s); sim: {} | {} |",
+            t.report["realtime_factor"].as_f64().unwrap_or(f64::NAN),
+            t.report["reason"].as_str().unwrap_or("?"),
+            sim_s,
+            t.report["wall_time_s"].as_f64().unwrap_or(f64::NAN),
+            t.cpu_s,
+            sim_s / t.cpu_s,
+            t.sim_breakdown,
+            load_average()
         );
     }
-    let ticks = 3000;
-    let (factor, ms_per_tick) = lockstep_factor(ticks);
-    println!(
-        "lockstep process on one core, rough, {ticks} ticks driven over iceoryx2: {factor:.1}x real time ({ms_per_tick:.2} ms per tick)"
-    );
 }

@@ -66,8 +66,8 @@ pub fn serve_pty(
     let truths = ipc.output(&SIM_TRUTH).map_err(|e| e.to_string())?;
     let mut tick = 0u64;
     // A real servo's present position changes continuously: the physics
-    // runs step by step on the wall clock (3 ms a step) and the registers
-    // follow every step, so a read sees the servo as it is at that moment.
+    // runs step by step on the wall clock and the registers follow every
+    // step, so a read sees the servo as it was at most one step ago.
     let substeps = world.settings().substeps;
     let step_wall = Duration::from_secs_f64(TICK_S / substeps as f64);
     // A physics step that runs late lets the simulated servos fall behind

@@ -26,6 +26,9 @@ pub struct StandReport {
     pub tilt_deg: f64,
     pub weight_n: f64,
     pub total_foot_force_n: f64,
+    /// The physics settings the figures were measured at.
+    pub substeps: usize,
+    pub solver_iterations: usize,
     pub steps_per_s: f64,
     pub realtime_factor: f64,
     pub legs: Vec<LegReport>,
@@ -71,6 +74,8 @@ pub fn run(world: &mut World, duration_s: f64) -> StandReport {
         tilt_deg: world.tilt_deg(),
         weight_n: world.robot_mass_kg() * GRAVITY_M_S2,
         total_foot_force_n: legs.iter().map(|l| l.foot_force_n).sum(),
+        substeps: world.settings().substeps,
+        solver_iterations: world.settings().solver_iterations,
         steps_per_s: (world.physics_steps() - steps_before) as f64 / wall_s,
         realtime_factor: ticks as f64 * TICK_S / wall_s,
         legs,

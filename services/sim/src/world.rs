@@ -24,12 +24,16 @@ pub struct PhysicsSettings {
 }
 
 impl Default for PhysicsSettings {
-    /// 11 steps of 3 ms and 4 solver iterations: the foot contacts and the
-    /// servo springs (implicit in rapier) stay stable and a standing robot's
-    /// forces sum to its weight; see the note in README for the measurements.
+    /// 6 steps of 5.5 ms and 4 solver iterations: the foot contacts and
+    /// the servo springs (implicit in rapier) stay stable, a standing
+    /// robot's forces sum to its weight, and the randomised benchmark's
+    /// outcomes agree with half the step (12 steps); the multibody's mass
+    /// matrix, rebuilt every solver iteration, is nine tenths of a lockstep
+    /// trial's time, so the step decides its speed. See "Physics settings
+    /// and why" in README for the measurements.
     fn default() -> Self {
         Self {
-            substeps: 11,
+            substeps: 6,
             solver_iterations: 4,
         }
     }
