@@ -136,7 +136,14 @@ fn whole_trial(substeps: Option<usize>) -> TrialFigures {
     ));
     let cpu_before = children_cpu_s();
     let out = Command::new(binary_path("hexapod-trial"))
-        .args(["run", "--scenario", "flat", "--gait", "adaptive", "--log-dir"])
+        .args([
+            "run",
+            "--scenario",
+            "flat",
+            "--gait",
+            "adaptive",
+            "--log-dir",
+        ])
         .arg(&log_dir)
         .args(substeps_args(substeps))
         .output()
@@ -178,7 +185,9 @@ fn main() {
     let trial_only = args.iter().any(|a| a == "--trial-only");
     let step_sizes = parse_substeps(&args);
     println!("hexapod-sim speed (steps/tick: physics steps per 33 ms tick)");
-    println!("| steps/tick | solver iterations | what | real-time factor | detail | load average |");
+    println!(
+        "| steps/tick | solver iterations | what | real-time factor | detail | load average |"
+    );
     println!("|---|---|---|---|---|---|");
     for &substeps in &step_sizes {
         // The settings in force, as the simulator reports them.
