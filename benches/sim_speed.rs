@@ -154,8 +154,8 @@ fn whole_trial(substeps: Option<usize>) -> TrialFigures {
     let sim_breakdown = std::fs::read_to_string(log_dir.join("sim.log"))
         .unwrap_or_default()
         .lines()
-        .filter_map(|l| l.strip_prefix("hexapod-sim: lockstep wall time per tick: "))
-        .last()
+        .rev()
+        .find_map(|l| l.strip_prefix("hexapod-sim: lockstep wall time per tick: "))
         .unwrap_or("?")
         .to_string();
     TrialFigures {
