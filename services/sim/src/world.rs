@@ -24,16 +24,16 @@ pub struct PhysicsSettings {
 }
 
 impl Default for PhysicsSettings {
-    /// 6 steps of 5.5 ms and 4 solver iterations: the foot contacts and
-    /// the servo springs (implicit in rapier) stay stable, a standing
-    /// robot's forces sum to its weight, and the randomised benchmark's
-    /// outcomes agree with half the step (12 steps); the multibody's mass
-    /// matrix, rebuilt every solver iteration, is nine tenths of a lockstep
-    /// trial's time, so the step decides its speed. See "Physics settings
-    /// and why" in README for the measurements.
+    /// 11 steps of 3 ms and 4 solver iterations: the foot contacts and the
+    /// servo springs (implicit in rapier) stay stable and a standing robot's
+    /// forces sum to its weight; see the note in README for the
+    /// measurements. (6 steps run a lockstep trial 1.7x faster and the
+    /// randomised benchmark agrees with 12; the paper-claim blocks test's
+    /// share of ticks on fewer than five feet does not hold at 6 or 12:
+    /// see "Speed and the physics step" in README.)
     fn default() -> Self {
         Self {
-            substeps: 6,
+            substeps: 11,
             solver_iterations: 4,
         }
     }
