@@ -28,9 +28,10 @@ impl Default for PhysicsSettings {
     /// servo springs (implicit in rapier) stay stable and a standing robot's
     /// forces sum to its weight; see the note in README for the
     /// measurements. (6 steps run a lockstep trial 1.7x faster and the
-    /// randomised benchmark agrees with 12; the paper-claim blocks test's
-    /// share of ticks on fewer than five feet does not hold at 6 or 12:
-    /// see "Speed and the physics step" in README.)
+    /// randomised benchmark agrees with 12 in 30 of 32 pairs; the
+    /// paper-claim blocks test's share of ticks on fewer than five feet
+    /// does not hold at 6 or 12: see "Speed and the physics step" in
+    /// README.)
     fn default() -> Self {
         Self {
             substeps: 11,
