@@ -15,7 +15,8 @@ const TIP_DEG: f64 = 45.0;
 const MAX_BODY_CONTACT_S: f64 = 2.0;
 /// Support and torque are judged once the robot has stood up and calibrated.
 const SETTLE_S: f64 = 2.0;
-/// Stuck: the body centre has not advanced this far along x ...
+/// Stuck: the body centre has not moved this far from where it last made
+/// progress, in any direction (a course with turns heads along y too) ...
 pub const STUCK_ADVANCE_M: f64 = 0.05;
 /// ... for this long (the adaptive gait walks about 1.1 cm/s: 66 cm).
 pub const STUCK_AFTER_S: f64 = 60.0;
@@ -114,8 +115,8 @@ pub struct Judge {
     missed_ticks: u64,
     run: u32,
     landings: crate::landing::Landings,
-    /// Where and when the body last made STUCK_ADVANCE_M of progress.
-    progress_mark: Option<(f64, f64)>,
+    /// When and where (x, y) the body last made STUCK_ADVANCE_M of progress.
+    progress_mark: Option<(f64, f64, f64)>,
     stuck: bool,
     /// End the trial as a failure once stuck (benchmarks), rather than
     /// waiting for the time limit.
@@ -242,9 +243,12 @@ impl Judge {
                 self.peak_femur_torque_nm = self.peak_femur_torque_nm.max(torque);
             }
             self.landings.observe(truth);
-            let (mark_t, mark_x) = *self.progress_mark.get_or_insert((self.time_s, self.x_m));
-            if self.x_m >= mark_x + STUCK_ADVANCE_M {
-                self.progress_mark = Some((self.time_s, self.x_m));
+            let (mark_t, mark_x, mark_y) =
+                *self
+                    .progress_mark
+                    .get_or_insert((self.time_s, self.x_m, self.y_m));
+            if (self.x_m - mark_x).hypot(self.y_m - mark_y) >= STUCK_ADVANCE_M {
+                self.progress_mark = Some((self.time_s, self.x_m, self.y_m));
             } else if self.time_s - mark_t >= STUCK_AFTER_S {
                 self.stuck = true;
             }
@@ -297,10 +301,10 @@ impl Judge {
         }
         if self.stuck && self.end_when_stuck {
             return fail(format!(
-                "stuck: less than {:.0} cm in {STUCK_AFTER_S:.0} s, at x = {:.2} m of {:.2} m",
+                "stuck: less than {:.0} cm in {STUCK_AFTER_S:.0} s, at ({:.2}, {:.2}) m",
                 STUCK_ADVANCE_M * 100.0,
                 self.x_m,
-                self.goal_x_m
+                self.y_m
             ));
         }
         if self.time_s >= self.time_limit_s {
@@ -712,6 +716,16 @@ mod tests {
         let mut j = judge(true);
         for tick in 0..(90 * ticks_per_s) {
             j.observe(&at(tick, 0.001 * tick as f64 * TICK_S));
+        }
+        assert_eq!(j.outcome(), None);
+        assert!(!j.stuck);
+        // 6 cm a minute along y (after a turn) is progress too.
+        let mut j = judge(true).end_when_stuck(true);
+        for tick in 0..(90 * ticks_per_s) {
+            j.observe(&SimTruth {
+                body_position_m: [0.0, 0.001 * tick as f64 * TICK_S, 0.1],
+                ..truth(tick)
+            });
         }
         assert_eq!(j.outcome(), None);
         assert!(!j.stuck);
