@@ -128,11 +128,6 @@ impl Steering {
         self.in_force.map_or(NEVER, |c| c.seq)
     }
 
-    /// Tick of the last step boundary, if there was one.
-    pub fn boundary_tick(&self) -> Option<u64> {
-        self.boundary_tick
-    }
-
     /// Duration of one leg cycle at the pace of the last steps.
     pub fn cycle_s(&self) -> f64 {
         self.step_ticks * TICK_S * NUM_LEGS as f64

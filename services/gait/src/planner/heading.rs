@@ -1,11 +1,16 @@
 //! Leg odometry and heading hold.
 //!
 //! Once per step, when the swing leg starts down, the stance feet are taken
-//! by forward kinematics of the posture after the last body shift: each
-//! joint's present angle where it was read since that shift, its goal
-//! otherwise. (At two reads a tick only the swing leg's femur is needed
-//! during up and forward, so the second read goes to the stance coxas
-//! then: see `odometry_reads`.) The feet that stood through both of two
+//! by forward kinematics of each joint's goal plus its offset: present
+//! minus goal at the joint's last read taken with its goal settled
+//! (`SETTLE_TICKS` after the goal last changed). A read during a body
+//! shift (which the paced pentapod overlaps with the next lift) is not
+//! one: it shows a posture the joint is leaving. A joint not read since
+//! keeps its offset, so a foot is seen the same way in both snapshots of
+//! a pair and a switch between present angle and goal is no motion. (At
+//! two reads a tick only the swing leg's femur is needed during up and
+//! forward, so the second read goes to the stance coxas then: see
+//! `odometry_reads`.) The feet that stood through both of two
 //! such snapshots give the body's rigid motion between them
 //! (`hexapod_model::odometry::body_motion`, a foot that disagrees marked as
 //! slipped and left out). The motions add up to an estimated pose; heading
@@ -30,6 +35,10 @@ const HOLD_GAIN: f64 = 0.5;
 const MAX_CORRECTION_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// Snapshots kept for the achieved velocity: one leg cycle.
 const HISTORY: usize = NUM_LEGS + 1;
+/// Ticks a servo needs after its goal last changed before its present
+/// angle shows where it stands: the goal sent answering tick t moves the
+/// servo during the next tick, and a small move takes about one more.
+const SETTLE_TICKS: u64 = 2;
 
 /// The stance feet after one body shift.
 #[derive(Debug, Clone)]
@@ -49,8 +58,11 @@ struct Pose {
 
 #[derive(Debug, Clone)]
 pub struct Odometry {
-    /// Per joint: present angle and the tick of its last fresh read.
-    present: [Option<(f64, u64)>; NUM_JOINTS],
+    /// Per joint: the goal last seen and the tick from which it applies.
+    goal: [Option<(f64, u64)>; NUM_JOINTS],
+    /// Per joint: present minus goal at its last read taken with the goal
+    /// settled (the servo's deflection under its load, its backlash).
+    offset_rad: [Option<f64>; NUM_JOINTS],
     last: Option<Snapshot>,
     /// Steps already snapshotted (one snapshot per step).
     taken_for_step: Option<u64>,
@@ -69,7 +81,8 @@ pub struct Odometry {
 impl Odometry {
     pub fn new(heading_hold: bool) -> Self {
         Self {
-            present: [None; NUM_JOINTS],
+            goal: [None; NUM_JOINTS],
+            offset_rad: [None; NUM_JOINTS],
             last: None,
             taken_for_step: None,
             poses: VecDeque::new(),
@@ -98,12 +111,23 @@ impl Odometry {
 }
 
 impl Planner {
-    /// Keeps the fresh present angles; once per step, when the swing leg
-    /// starts down, takes the stance feet and updates the estimate.
+    /// Keeps the fresh present angles and when each goal last changed;
+    /// once per step, when the swing leg starts down, takes the stance feet
+    /// and updates the estimate.
     pub(super) fn odometry_tick(&mut self, state: &ServoState) {
+        let odo = &mut self.odometry;
         for (j, s) in state.servos.iter().enumerate() {
-            if s.fresh.get() && s.last_read_tick != NEVER {
-                self.odometry.present[j] = Some((ax12::units_to_rad(s.present_units), state.tick));
+            // `angles` holds the goals sent answering the previous tick:
+            // they move the servo from this tick on.
+            let goal = self.angles[j];
+            if odo.goal[j].is_none_or(|(g, _)| g != goal) {
+                odo.goal[j] = Some((goal, state.tick));
+            }
+            // A read taken while the goal still moved (the body shift the
+            // next lift overlaps) shows a posture the joint has since left.
+            let settled = odo.goal[j].is_some_and(|(_, t)| state.tick >= t + SETTLE_TICKS);
+            if settled && s.fresh.get() && s.last_read_tick != NEVER {
+                odo.offset_rad[j] = Some(ax12::units_to_rad(s.present_units) - goal);
             }
         }
         if !matches!(self.stage, Stage::Down { .. })
@@ -112,17 +136,13 @@ impl Planner {
             return;
         }
         self.odometry.taken_for_step = Some(self.steps);
-        let since = self.steering.boundary_tick().unwrap_or(0);
         let swing = self.swing;
         let feet = std::array::from_fn(|i| {
             let leg = LegId::ALL[i];
             (!swing[leg.index()]).then(|| {
                 let angles: [f64; 3] = std::array::from_fn(|k| {
                     let j = leg.index() * 3 + k;
-                    match self.odometry.present[j] {
-                        Some((rad, tick)) if tick > since => rad,
-                        _ => self.angles[j],
-                    }
+                    self.angles[j] + self.odometry.offset_rad[j].unwrap_or(0.0)
                 });
                 self.robot.leg_geometry(leg).forward(&angles)
             })
@@ -283,10 +303,6 @@ mod tests {
         let angles = stance_angles(&robot);
         p.angles = angles;
         p.swing = pattern::set_of(&[LegId::LF]);
-        p.stage = Stage::Down {
-            since_tick: 5,
-            landed: [false; NUM_LEGS],
-        };
         let mut state = state_with(10, &angles);
         for s in &mut state.servos {
             s.last_read_tick = 10;
@@ -294,6 +310,12 @@ mod tests {
         // The RM coxa reads 5 units (1.5 deg) more than its goal.
         let rm_coxa = joint_index(LegId::RM, JointKind::Coxa);
         state.servos[rm_coxa].present_units += 5;
+        // The goals held since tick 8: settled by tick 10.
+        p.odometry_tick(&state_with(8, &angles));
+        p.stage = Stage::Down {
+            since_tick: 5,
+            landed: [false; NUM_LEGS],
+        };
         p.odometry_tick(&state);
         let snap = p.odometry.last.clone().expect("a snapshot");
         assert!(snap.feet[p.swing_leg().index()].is_none());
@@ -315,5 +337,67 @@ mod tests {
         // One snapshot per step.
         p.odometry_tick(&state_with(11, &angles));
         assert_eq!(p.odometry.last.as_ref().unwrap().tick, 10);
+    }
+
+    /// The paced pentapod lifts the next leg while the body shift goes on:
+    /// a stance coxa read then is where the shift had got to, not where it
+    /// ends. The snapshot must not take it, and a joint not read since its
+    /// goal settled keeps the deflection it showed before.
+    #[test]
+    fn a_read_during_the_shift_is_left_out_and_the_last_settled_offset_kept() {
+        let robot = RobotModel::default();
+        let mut p = planner();
+        let before = stance_angles(&robot);
+        p.swing = pattern::set_of(&[LegId::LF]);
+        let rm_coxa = joint_index(LegId::RM, JointKind::Coxa);
+        // Settled in the old posture: RM coxa 3 units past its goal.
+        p.angles = before;
+        let mut settled = state_with(1, &before);
+        settled.servos[rm_coxa].present_units += 3;
+        p.odometry_tick(&state_with(0, &before));
+        p.odometry_tick(&settled);
+        settled.tick = 2;
+        p.odometry_tick(&settled);
+        // The shift turns the RM coxa 2 deg over ticks 3..=5; the reads
+        // lag behind the goal by one tick.
+        let step_rad = 2f64.to_radians() / 3.0;
+        for k in 1..=3u32 {
+            let mut goals = before;
+            goals[rm_coxa] += step_rad * f64::from(k);
+            let mut lagging = before;
+            lagging[rm_coxa] += step_rad * f64::from(k - 1);
+            p.angles = goals;
+            p.odometry_tick(&state_with(2 + u64::from(k), &lagging));
+        }
+        // Down starts on the tick after the shift's last goal: no settled
+        // read of the RM coxa under its new goal.
+        p.stage = Stage::Down {
+            since_tick: 6,
+            landed: [false; NUM_LEGS],
+        };
+        let mut state = state_with(6, &before);
+        for s in &mut state.servos {
+            s.fresh = hexapod_ipc::wire::Flag::FALSE;
+        }
+        p.odometry_tick(&state);
+        let rm = p.odometry.last.clone().expect("a snapshot").feet[LegId::RM.index()].unwrap();
+        let leg = robot.leg_geometry(LegId::RM);
+        // Femur and tibia as read in the old posture: their goals, quantised.
+        let quantised = |a: f64| ax12::units_to_rad(ax12::rad_to_units(a));
+        let rm_angles = |coxa: f64| {
+            [
+                coxa,
+                quantised(before[rm_coxa + 1]),
+                quantised(before[rm_coxa + 2]),
+            ]
+        };
+        let offset = ax12::units_to_rad(ax12::rad_to_units(before[rm_coxa]) + 3) - before[rm_coxa];
+        let expected = leg.forward(&rm_angles(p.angles[rm_coxa] + offset));
+        assert!((rm - expected).norm() < 1e-9, "{rm} vs {expected}");
+        // Neither the stale mid-shift read nor the bare goal.
+        let mid_shift = leg.forward(&rm_angles(before[rm_coxa] + 2.0 * step_rad));
+        let goal = leg.forward(&rm_angles(p.angles[rm_coxa]));
+        assert!((rm - mid_shift).norm() > 1e-3);
+        assert!((rm - goal).norm() > 5e-4);
     }
 }
