@@ -569,19 +569,7 @@ mod tests {
     use super::*;
 
     fn truth(tick: u64) -> SimTruth {
-        SimTruth {
-            tick,
-            time_s: tick as f64 * TICK_S,
-            body_position_m: [0.0; 3],
-            body_orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
-            body_velocity_m_s: [0.0; 3],
-            foot_force_n: [[0.0; 3]; 6],
-            servo_torque_nm: [0.0; 18],
-            joint_angle_rad: [0.0; 18],
-            foot_contact: [true.into(); 6],
-            body_contact: false.into(),
-            shin_contact: false.into(),
-        }
+        SimTruth::at_rest(tick)
     }
 
     fn at(tick: u64, x: f64, y: f64, yaw_deg: f64) -> SimTruth {

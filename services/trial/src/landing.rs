@@ -90,17 +90,8 @@ mod tests {
 
     fn truth(contact: [bool; NUM_LEGS], femur_torque_nm: f32) -> SimTruth {
         let mut t = SimTruth {
-            tick: 0,
-            time_s: 0.0,
-            body_position_m: [0.0; 3],
-            body_orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
-            body_velocity_m_s: [0.0; 3],
-            foot_force_n: [[0.0; 3]; 6],
-            servo_torque_nm: [0.0; 18],
-            joint_angle_rad: [0.0; 18],
             foot_contact: contact.map(Flag::from),
-            body_contact: false.into(),
-            shin_contact: false.into(),
+            ..SimTruth::at_rest(0)
         };
         for leg in LegId::ALL {
             t.servo_torque_nm[joint_index(leg, JointKind::Femur)] = femur_torque_nm;

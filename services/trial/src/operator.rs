@@ -141,17 +141,8 @@ mod tests {
         // and the robot, heading +x, turns left on the spot.
         let p = op.points[1];
         let mut truth = hexapod_ipc::messages::SimTruth {
-            tick: 0,
-            time_s: 0.0,
             body_position_m: [p.x, p.y, 0.1],
-            body_orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
-            body_velocity_m_s: [0.0; 3],
-            foot_force_n: [[0.0; 3]; 6],
-            servo_torque_nm: [0.0; 18],
-            joint_angle_rad: [0.0; 18],
-            foot_contact: [true.into(); 6],
-            body_contact: false.into(),
-            shin_contact: false.into(),
+            ..hexapod_ipc::messages::SimTruth::at_rest(0)
         };
         let c = op.steer(&truth).expect("a first command at once");
         assert_eq!(op.aiming_at(), 2);

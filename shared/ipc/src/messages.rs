@@ -496,6 +496,27 @@ pub struct SimTruth {
     pub shin_contact: Flag,
 }
 
+impl SimTruth {
+    /// Tick `tick` of a robot at rest: level at the origin, every foot in
+    /// contact and unloaded, nothing else touching. The base that judge and
+    /// operator tests change one field of.
+    pub fn at_rest(tick: u64) -> Self {
+        Self {
+            tick,
+            time_s: tick as f64 * hexapod_model::TICK_S,
+            body_position_m: [0.0; 3],
+            body_orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            body_velocity_m_s: [0.0; 3],
+            foot_force_n: [[0.0; 3]; NUM_LEGS],
+            servo_torque_nm: [0.0; NUM_JOINTS],
+            joint_angle_rad: [0.0; NUM_JOINTS],
+            foot_contact: [true.into(); NUM_LEGS],
+            body_contact: false.into(),
+            shin_contact: false.into(),
+        }
+    }
+}
+
 /// Timing of a service, published by every process once per tick it handles,
 /// so the monitor can show it without touching the service.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
