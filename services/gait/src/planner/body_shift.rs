@@ -72,14 +72,7 @@ impl Planner {
                         }
                     }
                 }
-                Stage::Shift {
-                    feet,
-                    rotation,
-                    origin,
-                    ticks,
-                    done,
-                } => self.shift(&feet, rotation, origin, ticks, done),
-                other => Step::to(other),
+                other => self.shift_stage(other),
             }
         } else if waited + 1 >= self.config.level_timeout_ticks {
             Step::to(self.finish_cycle())
@@ -112,6 +105,21 @@ impl Planner {
             origin,
             ticks: self.shift_ticks(&self.feet, &to),
             done: 0,
+        }
+    }
+
+    /// One tick of `stage` if it is a body shift; any other stage is the
+    /// next as it stands.
+    pub(super) fn shift_stage(&mut self, stage: Stage) -> Step {
+        match stage {
+            Stage::Shift {
+                feet,
+                rotation,
+                origin,
+                ticks,
+                done,
+            } => self.shift(&feet, rotation, origin, ticks, done),
+            other => Step::to(other),
         }
     }
 

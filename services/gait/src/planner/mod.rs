@@ -432,13 +432,7 @@ impl Planner {
             Stage::AwaitLevel { request_id, waited } => {
                 self.await_level(tick, request_id, waited, target, !lost_calibration)
             }
-            Stage::Shift {
-                feet,
-                rotation,
-                origin,
-                ticks,
-                done,
-            } => self.shift(&feet, rotation, origin, ticks, done),
+            shift @ Stage::Shift { .. } => self.shift_stage(shift),
             Stage::Resting { settled } => self.rest(tick, settled),
             Stage::Still { lowered_m, settled } => self.still(lowered_m, settled),
         };
