@@ -24,6 +24,12 @@
 //! (the lowest error seen) fired early there. A hard ceiling on the raw
 //! error, the compliance slope (full torque), stops a leg whatever the model.
 //!
+//! A descent the detector joined late (it was restarted while the leg was
+//! going down) has no free-air readings of its own to learn from, and its
+//! foot may already stand: learning the lag of a loaded femur as "free air"
+//! once made a leg push the body 3 cm up. Such a descent is judged against
+//! a fixed prior instead (`JOINED_LATE_LAG_PER_STEP`).
+//!
 //! The detector is pure: it prints nothing and reads no environment; what
 //! `main` may log comes back as [`DetectorEvent`]s.
 
@@ -39,6 +45,14 @@ use std::fmt;
 /// Largest difference between a goal in force and the default stance's
 /// that still counts as the default stance: a unit of rounding either way.
 pub const STANCE_TOLERANCE_UNITS: u16 = 2;
+
+/// The free-air lag a descent joined late is judged against, per unit of
+/// the goal's step per tick. Learned lags are 0.98 in the direct sim (read
+/// 0.7 ms after the goal write) and up to about 1.1 through the bus (8-18
+/// units at 16-unit steps); a foot already standing shows 2.5 (15-17 units
+/// at 6-7-unit steps, measured after a detector restart). 1.5 keeps both
+/// sides of that gap by a margin of the threshold or more.
+const JOINED_LATE_LAG_PER_STEP: f64 = 1.5;
 
 /// What the detector reports for the log.
 #[derive(Debug, Clone, PartialEq)]
@@ -135,6 +149,8 @@ struct LegTrack {
     foot_body_m: [f32; 3],
     /// Goal of the previous tick (for the goal's step per tick).
     previous_goal_units: Option<u16>,
+    /// This down phase had begun before the detector saw the walk.
+    joined_late: bool,
     /// Free-air readings of this down phase after the ignored ones:
     /// (error, goal step since the previous tick), both in units.
     free_air: Vec<(f64, f64)>,
@@ -191,6 +207,9 @@ pub struct Detector {
     stance_units: [u16; NUM_JOINTS],
     /// A calibration request out of the default stance was reported.
     refusal_reported: bool,
+    /// A gait state has been seen: a leg found going down in the first one
+    /// began its descent before this detector started.
+    seen_gait: bool,
     legs: [LegTrack; NUM_LEGS],
     events: Vec<DetectorEvent>,
 }
@@ -212,6 +231,7 @@ impl Detector {
             calibration_counts: [0; NUM_LEGS],
             stance_units,
             refusal_reported: false,
+            seen_gait: false,
             legs: std::array::from_fn(|_| LegTrack::default()),
             events: Vec::new(),
         }
@@ -241,9 +261,11 @@ impl Detector {
         if !asked {
             self.refusal_reported = false;
         }
+        let joining = gait.is_some() && !self.seen_gait;
+        self.seen_gait |= gait.is_some();
         for leg in LegId::ALL {
             let down = gait.is_some_and(|g| g.phases[leg.index()] == LegPhase::Down);
-            self.track(leg, state, down);
+            self.track(leg, state, down, joining);
         }
         let contact = ContactState {
             tick: state.tick,
@@ -323,7 +345,8 @@ impl Detector {
         Some(calibration)
     }
 
-    fn track(&mut self, leg: LegId, state: &ServoState, down: bool) {
+    /// `joining`: this is the first gait state the detector sees.
+    fn track(&mut self, leg: LegId, state: &ServoState, down: bool, joining: bool) {
         let threshold = self.threshold_units();
         let config = self.config;
         let ceiling =
@@ -335,6 +358,7 @@ impl Detector {
             // A new down phase.
             *t = LegTrack {
                 watching: true,
+                joined_late: joining,
                 contact_tick: NEVER,
                 previous_goal_units: t.previous_goal_units,
                 ..LegTrack::default()
@@ -356,13 +380,16 @@ impl Detector {
             return;
         }
         t.readings += 1;
-        if t.readings <= config.ignored_readings {
+        // A descent joined late is past its jerk, or its foot stands.
+        if t.readings <= config.ignored_readings && !t.joined_late {
             return;
         }
         let Some(threshold) = threshold else {
             return;
         };
-        let learned = if t.free_air.is_empty() {
+        let learned = if t.joined_late {
+            JOINED_LATE_LAG_PER_STEP * goal_step.max(0.0)
+        } else if t.free_air.is_empty() {
             error.max(0.0)
         } else {
             expected_free_error(&t.free_air, goal_step)
@@ -542,7 +569,9 @@ mod tests {
         assert!(calibration.is_none() && events.is_empty());
     }
 
-    fn calibrated() -> Detector {
+    /// A calibrated detector that has not seen the walk yet (a restarted
+    /// one: it has its saved calibration).
+    fn restarted() -> Detector {
         let calibration = ContactCalibration {
             tick: 0,
             default_error_units: [2.5; NUM_LEGS],
@@ -554,6 +583,59 @@ mod tests {
             DetectorConfig::default(),
             Some(calibration),
         )
+    }
+
+    /// A calibrated detector that has seen the walk at tick 0, all six legs
+    /// standing: the descents that follow begin under its eyes.
+    fn calibrated() -> Detector {
+        let mut d = restarted();
+        let idle = [(512, 512, false); NUM_LEGS];
+        d.update(&state(0, idle), Some(&gait(GaitMode::Walking, None)));
+        d
+    }
+
+    #[test]
+    fn a_descent_joined_late_on_a_standing_foot_is_a_contact_at_once() {
+        // Measured after a detector restart: the foot had touched before it,
+        // and the femur lifting the body showed 15-17 units of error at goal
+        // steps of 6-7 units. Learned as free air, this never fired.
+        let mut d = restarted();
+        let g = gait(GaitMode::Walking, Some(LegId::RF));
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        femurs[LegId::RF.index()] = (449, 449, false);
+        d.update(&state(1, femurs), Some(&g));
+        femurs[LegId::RF.index()] = (455, 440, true);
+        let c = d.update(&state(2, femurs), Some(&g)).contact;
+        assert!(c.legs[LegId::RF.index()].in_contact.get());
+        assert_eq!(c.legs[LegId::RF.index()].contact_tick, 2);
+    }
+
+    #[test]
+    fn a_descent_joined_late_in_free_air_goes_on_until_its_contact() {
+        // Joined while lowering fast (16-unit steps, lag 1.1 x the step as
+        // through the bus), then the small steps near the ground.
+        let mut d = restarted();
+        let g = gait(GaitMode::Walking, Some(LegId::LM));
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let mut goal = 300u16;
+        femurs[LegId::LM.index()] = (goal, goal, false);
+        d.update(&state(1, femurs), Some(&g));
+        let steps_lags = [(16u16, 18u16), (16, 17), (16, 18), (6, 8), (6, 6), (6, 6)];
+        for (i, &(step, lag)) in steps_lags.iter().enumerate() {
+            let tick = 2 + i as u64;
+            goal += step;
+            femurs[LegId::LM.index()] = (goal, goal - lag, true);
+            let c = d.update(&state(tick, femurs), Some(&g)).contact;
+            assert!(
+                !c.legs[LegId::LM.index()].in_contact.get(),
+                "free-air lag taken for contact at tick {tick}"
+            );
+        }
+        // The foot meets the ground: 1.5 x 6 + 2.5 = 11.5 units passed.
+        goal += 6;
+        femurs[LegId::LM.index()] = (goal, goal - 13, true);
+        let c = d.update(&state(8, femurs), Some(&g)).contact;
+        assert!(c.legs[LegId::LM.index()].in_contact.get());
     }
 
     #[test]

@@ -87,6 +87,16 @@ impl Pattern {
         }
     }
 
+    /// Every pattern a gait may walk with (auto switches among all three).
+    pub fn all_of(kind: GaitKind) -> &'static [Pattern] {
+        match kind {
+            GaitKind::Auto => &[Pattern::Pentapod, Pattern::Ripple, Pattern::Tripod],
+            GaitKind::Adaptive | GaitKind::Regular => &[Pattern::Pentapod],
+            GaitKind::Ripple => &[Pattern::Ripple],
+            GaitKind::Tripod | GaitKind::RegularTripod => &[Pattern::Tripod],
+        }
+    }
+
     pub fn label(self) -> &'static str {
         match self {
             Pattern::Pentapod => "pentapod",
@@ -94,6 +104,21 @@ impl Pattern {
             Pattern::Tripod => "tripod",
         }
     }
+}
+
+/// The legs that may be in the air together with `leg` in a gait of this
+/// kind: its partners in a swing group of any pattern the gait may walk
+/// with (none for the pentapod).
+pub fn swing_partners(kind: GaitKind, leg: LegId) -> LegSet {
+    let mut partners = [false; NUM_LEGS];
+    for pattern in Pattern::all_of(kind) {
+        for group in pattern.groups().iter().filter(|g| g.contains(&leg)) {
+            for &other in group.iter().filter(|&&l| l != leg) {
+                partners[other.index()] = true;
+            }
+        }
+    }
+    partners
 }
 
 /// Whether a gait feels for the ground and levels (every gait but the

@@ -6,6 +6,7 @@
 //! A walk whose contact detector says it has no calibration (it restarted
 //! without one) steps back the same way at its next leg cycle.
 
+use super::pattern::{self, LegSet};
 use super::{Goals, Planner, PlannerEvent, Stage, Step};
 use hexapod_ipc::messages::ServoState;
 use hexapod_model::ax12;
@@ -91,18 +92,22 @@ impl Planner {
 
     /// The feet in the air, highest first, with their height above the
     /// plane of the others: the highest foot above the plane of the other
-    /// five, while it is more than `LIFTED_M` up, then the highest of the
-    /// rest above the plane of theirs (a tripod has three in the air).
+    /// five, while it is more than `LIFTED_M` up, then the highest of its
+    /// swing partners above the plane of the rest (a tripod has three in
+    /// the air). Only partners: on rough ground a standing foot can sit
+    /// more than `LIFTED_M` above the plane of four others, and lowering
+    /// it as a "swing" leg drives it into the ground beside the real one.
     /// Always the highest foot first, lifted or not.
     fn lifted_feet(&self) -> Vec<(LegId, f64)> {
-        let first = self.highest_foot(&[]);
+        let first = self.highest_foot(&[], &[true; NUM_LEGS]);
         let mut lifted = vec![first];
         if first.1 <= LIFTED_M {
             return lifted;
         }
+        let partners = pattern::swing_partners(self.config.kind, first.0);
         while lifted.len() < 3 {
             let out: Vec<LegId> = lifted.iter().map(|&(l, _)| l).collect();
-            let next = self.highest_foot(&out);
+            let next = self.highest_foot(&out, &partners);
             if next.1 <= LIFTED_M {
                 break;
             }
@@ -111,12 +116,13 @@ impl Planner {
         lifted
     }
 
-    /// The foot not in `out` highest above the plane of the others not in
-    /// `out`, and its height.
-    fn highest_foot(&self, out: &[LegId]) -> (LegId, f64) {
+    /// The foot of `candidates` not in `out` highest above the plane of
+    /// the others not in `out`, and its height (minus infinity if there is
+    /// no candidate).
+    fn highest_foot(&self, out: &[LegId], candidates: &LegSet) -> (LegId, f64) {
         LegId::ALL
             .iter()
-            .filter(|l| !out.contains(l))
+            .filter(|l| !out.contains(l) && candidates[l.index()])
             .map(|&leg| {
                 let others: Vec<Vector3<f64>> = LegId::ALL
                     .iter()
@@ -244,6 +250,52 @@ mod tests {
         );
         assert!(planner.feet[LegId::LM.index()].z < lifted.z - 1e-3);
         assert_eq!(next.gait_state.phases[LegId::LM.index()], LegPhase::Down);
+    }
+
+    /// The stance, with LF lifted 3 cm and RR standing 1.5 cm up on a bump.
+    fn lf_lifted_rr_on_a_bump(robot: &RobotModel) -> [f64; NUM_JOINTS] {
+        let mut goals = [0.0; NUM_JOINTS];
+        for leg in LegId::ALL {
+            let mut foot = robot.stance_foot(leg);
+            foot.z += match leg {
+                LegId::LF => 0.03,
+                LegId::RR => 0.015,
+                _ => 0.0,
+            };
+            let a = robot.leg_geometry(leg).inverse(&foot).unwrap();
+            goals[leg.index() * 3..leg.index() * 3 + 3].copy_from_slice(&a);
+        }
+        goals
+    }
+
+    #[test]
+    fn a_standing_foot_on_a_bump_is_no_second_swing_leg() {
+        // RR is more than 1 cm above the plane of LM, LR, RF and RM, but a
+        // pentapod swings one leg and a tripod never swings RR with LF: only
+        // LF is lowered. The ripple swings LF with RR, so there it is too.
+        let robot = RobotModel::default();
+        let goals = lf_lifted_rr_on_a_bump(&robot);
+        for (kind, rr_lowered) in [
+            (GaitKind::Adaptive, false),
+            (GaitKind::Tripod, false),
+            (GaitKind::Ripple, true),
+            (GaitKind::Auto, true),
+        ] {
+            let mut planner = Planner::new(robot.clone(), GaitConfig::new(kind));
+            let out = planner.tick(
+                &resumed_state(500, &goals),
+                Some(&contact(500, None)),
+                Some(&calibration()),
+                None,
+            );
+            let phases = out.gait_state.phases;
+            assert_eq!(phases[LegId::LF.index()], LegPhase::Down, "{kind}");
+            let rr = phases[LegId::RR.index()];
+            assert_eq!(rr == LegPhase::Down, rr_lowered, "{kind}: RR {rr:?}");
+            for leg in [LegId::LM, LegId::LR, LegId::RF, LegId::RM] {
+                assert_eq!(phases[leg.index()], LegPhase::Stance, "{kind}: {leg:?}");
+            }
+        }
     }
 
     #[test]
