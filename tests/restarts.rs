@@ -11,7 +11,8 @@ use common::{RunningTrial, processes_in_namespace};
 use std::time::{Duration, Instant};
 
 /// The goal lies past the last kill (16 s) at the faster pentapod's pace
-/// too (about 2 cm/s: 0.25 m were crossed at 14 s).
+/// too (about 2 cm/s: 0.25 m were crossed at 14 s; 1.8 cm/s with eight
+/// restarts).
 const ROUGH: &str = "name = \"restart-rough\"\ngoal_x_m = 0.45\ntime_limit_s = 90\nfriction = 0.8\n\
                      [heightfield]\norigin_m = [-0.5, -0.6]\nsize_m = [1.4, 1.2]\ncell_m = 0.05\namplitude_m = 0.015\nseed = 5\n";
 
@@ -61,18 +62,28 @@ fn left_of_trial(pid: u32, timeout: Duration) -> Vec<u32> {
     }
 }
 
+/// Each controller killed at moments spread over the step's phases (a kill
+/// lands a few ticks after its moment, as the trial sees the simulated time):
+/// a gait killed mid-swing, a detector killed while a foot was touching
+/// down, a leveller killed between request and answer were each once found
+/// to tilt the body 9-14 deg onto three legs.
+const KILLS: [&str; 8] = [
+    "gait@5",
+    "contact@6.45",
+    "gait@8.2",
+    "contact@9.25",
+    "leveller@11",
+    "gait@12.5",
+    "contact@14",
+    "leveller@16",
+];
+
 #[test]
-fn each_controller_killed_once_and_the_walk_goes_on() {
-    let report = trial(&[
-        "--kill",
-        "gait@6",
-        "--kill",
-        "contact@11",
-        "--kill",
-        "leveller@16",
-    ]);
-    // Counted by the supervisor: one restart each, and no crash besides.
-    assert_eq!(report["restarts"], 3, "{report}");
+fn each_controller_killed_at_several_moments_and_the_walk_goes_on() {
+    let args: Vec<&str> = KILLS.iter().flat_map(|k| ["--kill", k]).collect();
+    let report = trial(&args);
+    // Counted by the supervisor: one restart a kill, and no crash besides.
+    assert_eq!(report["restarts"], KILLS.len(), "{report}");
     let resume = report["max_resume_jump_rad"].as_f64().unwrap();
     assert!(
         resume < RESUME_JUMP_BOUND_RAD,
