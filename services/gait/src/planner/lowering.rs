@@ -8,7 +8,7 @@
 
 use super::pattern::{self, members};
 use super::{GaitKind, Planner, PlannerEvent, Stage, Step};
-use hexapod_ipc::messages::{ContactState, NEVER};
+use hexapod_ipc::messages::{ContactState, NEVER, ServoState};
 use hexapod_model::ax12;
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use hexapod_model::plane::Plane;
@@ -20,12 +20,13 @@ impl Planner {
     /// calibration is known (it ends steps back to the default stance).
     pub(super) fn down(
         &mut self,
-        tick: u64,
+        state: &ServoState,
         since_tick: u64,
         mut landed: [bool; NUM_LEGS],
         contact: Option<&ContactState>,
         calibrated: bool,
     ) -> Step {
+        let tick = state.tick;
         let cfg = self.config;
         // Stepping back to the default stance there is no calibrated
         // detector to feel with, unless a calibration has turned up.
@@ -53,6 +54,9 @@ impl Planner {
                 nominal_z
             };
             let expected_z = ground.as_ref().map(|g| g.height_at(foot.x, foot.y));
+            if touched {
+                self.take_foothold_in_force(leg, state);
+            }
             if touched || foot.z <= floor + 1e-9 {
                 self.land(tick, leg, touched, expected_z, contact, &mut landed);
                 continue;
@@ -128,6 +132,26 @@ impl Planner {
                 self.feet[i] = foot;
             }
         }
+    }
+
+    /// A contact felt under goals older than this planner's last command
+    /// (the bus applies each command a tick late at 16 ms latency): the
+    /// steps down sent since were never felt, so the foothold is where the
+    /// goals in force put the foot, not where the last command did. Taking
+    /// the last command's foot held it one fast step (up to 5 mm) into the
+    /// ground, and the body shift after it pushed on it.
+    fn take_foothold_in_force(&mut self, leg: LegId, state: &ServoState) {
+        if state.command_tick == NEVER || state.command_tick + 1 >= state.tick {
+            return;
+        }
+        let i = leg.index() * 3;
+        let in_force: [f64; 3] =
+            std::array::from_fn(|j| ax12::units_to_rad(state.servos[i + j].goal_units));
+        // Its height only (the steps down are vertical), and only upwards:
+        // a foot is never pushed down for a contact.
+        let z = self.robot.leg_geometry(leg).forward(&in_force).z;
+        let foot = &mut self.feet[leg.index()];
+        foot.z = foot.z.max(z);
     }
 
     /// `leg` stands: logged, and how far from the expected ground it
@@ -219,6 +243,45 @@ mod tests {
 
     const NONE: [bool; NUM_LEGS] = [false; NUM_LEGS];
 
+    /// The servo state of `tick`, its goals those of the command answering
+    /// the tick before (no pipeline delay).
+    fn now(tick: u64) -> ServoState {
+        let mut state = state_with(tick, &stance_angles(&RobotModel::default()));
+        state.command_tick = tick - 1;
+        state
+    }
+
+    #[test]
+    fn a_contact_felt_under_older_goals_lands_where_those_put_the_foot() {
+        // At 16 ms the bus applies each command a tick late: the state of
+        // tick 21 shows the goals answering tick 19, the foot a fast step
+        // above the planner's last command. The foothold is the former.
+        let (mut p, leg) = lowering(GaitKind::Adaptive, 0.0);
+        let robot = RobotModel::default();
+        let commanded = p.feet[leg.index()];
+        let felt = commanded + Vector3::new(0.0, 0.0, 0.004);
+        let mut state = now(21);
+        state.command_tick = 19;
+        let angles = robot.leg_geometry(leg).inverse(&felt).unwrap();
+        for (j, a) in angles.iter().enumerate() {
+            state.servos[leg.index() * 3 + j].goal_units = hexapod_model::ax12::rad_to_units(*a);
+        }
+        p.down(&state, 10, NONE, Some(&contact(21, Some(leg))), true);
+        let foot = p.feet[leg.index()];
+        // To the servo's rounding (half a unit: under 0.5 mm here).
+        assert!(
+            (foot.z - felt.z).abs() < 5e-4,
+            "{} against {}",
+            foot.z,
+            felt.z
+        );
+        assert_eq!((foot.x, foot.y), (commanded.x, commanded.y));
+        // Without the delay the last command's foot is the foothold.
+        let (mut p, leg) = lowering(GaitKind::Adaptive, 0.0);
+        p.down(&now(21), 10, NONE, Some(&contact(21, Some(leg))), true);
+        assert_eq!(p.feet[leg.index()], commanded);
+    }
+
     fn lowering(kind: GaitKind, lifted_m: f64) -> (Planner, LegId) {
         let mut p = Planner::new(RobotModel::default(), GaitConfig::new(kind));
         let leg = LegId::GAIT_ORDER[0];
@@ -234,7 +297,7 @@ mod tests {
         // No contact, 2 cm above the plane of the standing feet: fast.
         let fast = p.fast_step_m(leg, p.feet[leg.index()]);
         assert!(fast > p.config.down_step_m);
-        let step = p.down(11, 10, NONE, Some(&contact(11, None)), true);
+        let step = p.down(&now(11), 10, NONE, Some(&contact(11, None)), true);
         assert_eq!(
             step.next,
             Stage::Down {
@@ -245,15 +308,15 @@ mod tests {
         assert!((p.feet[leg.index()].z - (z - fast)).abs() < 1e-12);
         // Fast again, but only to 1 cm above the plane.
         p.feet[leg.index()].z = z - 0.009;
-        p.down(11, 10, NONE, Some(&contact(11, None)), true);
+        p.down(&now(11), 10, NONE, Some(&contact(11, None)), true);
         let clearance = p.config.fast_down_clearance_m;
         assert!((p.feet[leg.index()].z - (z - 0.02 + clearance)).abs() < 1e-12);
         // From there in small steps.
         let z = p.feet[leg.index()].z;
-        p.down(11, 10, NONE, Some(&contact(11, None)), true);
+        p.down(&now(11), 10, NONE, Some(&contact(11, None)), true);
         assert!((p.feet[leg.index()].z - (z - p.config.down_step_m)).abs() < 1e-12);
         // A contact from before this down phase does not count.
-        let step = p.down(12, 10, NONE, Some(&contact(9, Some(leg))), true);
+        let step = p.down(&now(12), 10, NONE, Some(&contact(9, Some(leg))), true);
         assert_eq!(
             step.next,
             Stage::Down {
@@ -262,7 +325,7 @@ mod tests {
             }
         );
         // A new one lands the leg and asks the leveller.
-        let step = p.down(13, 10, NONE, Some(&contact(13, Some(leg))), true);
+        let step = p.down(&now(13), 10, NONE, Some(&contact(13, Some(leg))), true);
         let request = step.level_request.expect("a levelling request");
         assert_eq!(
             step.next,
@@ -310,7 +373,7 @@ mod tests {
     fn without_a_contact_state_the_leg_is_held() {
         let (mut p, leg) = lowering(GaitKind::Adaptive, 0.02);
         let before = p.feet[leg.index()];
-        let step = p.down(11, 10, NONE, None, true);
+        let step = p.down(&now(11), 10, NONE, None, true);
         assert_eq!(
             step.next,
             Stage::Down {
@@ -327,7 +390,7 @@ mod tests {
         let (mut p, leg) = lowering(GaitKind::Adaptive, 0.0);
         let deepest = p.stance[leg.index()].z - p.config.max_depth_m;
         p.feet[leg.index()].z = deepest;
-        let step = p.down(20, 10, NONE, Some(&contact(20, None)), true);
+        let step = p.down(&now(20), 10, NONE, Some(&contact(20, None)), true);
         assert!(step.level_request.is_some());
         assert!(matches!(
             p.events[..],
@@ -340,7 +403,7 @@ mod tests {
         let (mut p, leg) = lowering(GaitKind::Regular, 0.002);
         let nominal = p.stance[leg.index()].z;
         // Contact reports are ignored: it goes down to the nominal height.
-        let step = p.down(11, 10, NONE, Some(&contact(11, Some(leg))), true);
+        let step = p.down(&now(11), 10, NONE, Some(&contact(11, Some(leg))), true);
         assert_eq!(
             step.next,
             Stage::Down {
@@ -352,7 +415,7 @@ mod tests {
             (p.feet[leg.index()].z - nominal).abs() < 1e-12,
             "clamped at nominal"
         );
-        let step = p.down(12, 10, NONE, None, true);
+        let step = p.down(&now(12), 10, NONE, None, true);
         assert!(step.level_request.is_none());
         match step.next {
             Stage::Shift {
@@ -376,7 +439,7 @@ mod tests {
         uncalibrated.calibrated = false.into();
         // A contact report counts for nothing, the leg stops at its nominal
         // height, and the next leg steps back (no levelling request).
-        let step = p.down(11, 10, NONE, Some(&uncalibrated), false);
+        let step = p.down(&now(11), 10, NONE, Some(&uncalibrated), false);
         assert_eq!(
             step.next,
             Stage::Down {
@@ -385,7 +448,7 @@ mod tests {
             }
         );
         assert!((p.feet[leg.index()].z - nominal).abs() < 1e-12);
-        let step = p.down(12, 10, NONE, Some(&uncalibrated), false);
+        let step = p.down(&now(12), 10, NONE, Some(&uncalibrated), false);
         assert!(step.level_request.is_none());
         assert!(matches!(step.next, Stage::Up { done: 0, .. }));
         assert_eq!(p.swing_leg(), LegId::RM);
@@ -395,7 +458,7 @@ mod tests {
     fn stepping_back_with_a_calibration_turned_up_feels_for_the_ground_again() {
         let (mut p, leg) = lowering(GaitKind::Adaptive, 0.02);
         p.to_stance = Some([false; NUM_LEGS]);
-        let step = p.down(11, 10, NONE, Some(&contact(11, Some(leg))), true);
+        let step = p.down(&now(11), 10, NONE, Some(&contact(11, Some(leg))), true);
         assert!(matches!(
             p.events[..],
             [
@@ -416,7 +479,13 @@ mod tests {
             p.feet[leg.index()].z += 0.005;
         }
         // LR touches first: it stops, the other two go on down.
-        let step = p.down(11, 10, NONE, Some(&contact(11, Some(LegId::LR))), true);
+        let step = p.down(
+            &now(11),
+            10,
+            NONE,
+            Some(&contact(11, Some(LegId::LR))),
+            true,
+        );
         let Stage::Down { landed, .. } = step.next else {
             panic!("{:?}", step.next)
         };
@@ -424,7 +493,13 @@ mod tests {
         assert!(step.level_request.is_none());
         let lr_z = p.feet[LegId::LR.index()].z;
         let lf_z = p.feet[LegId::LF.index()].z;
-        let step = p.down(12, 10, landed, Some(&contact(12, Some(LegId::LF))), true);
+        let step = p.down(
+            &now(12),
+            10,
+            landed,
+            Some(&contact(12, Some(LegId::LF))),
+            true,
+        );
         let Stage::Down { landed, .. } = step.next else {
             panic!("{:?}", step.next)
         };
@@ -432,7 +507,13 @@ mod tests {
         assert_eq!(p.feet[LegId::LR.index()].z, lr_z, "a landed leg stays");
         assert_eq!(p.feet[LegId::LF.index()].z, lf_z, "landed on its contact");
         // RM's contact: the whole tripod stands, one levelling request.
-        let step = p.down(13, 10, landed, Some(&contact(13, Some(LegId::RM))), true);
+        let step = p.down(
+            &now(13),
+            10,
+            landed,
+            Some(&contact(13, Some(LegId::RM))),
+            true,
+        );
         assert!(step.level_request.is_some());
         assert!(matches!(step.next, Stage::AwaitLevel { .. }));
         let landings = p
@@ -451,7 +532,7 @@ mod tests {
         );
         p.swing = pattern::set_of(&[LegId::RF, LegId::RR, LegId::LM]);
         // At the nominal height already: all three land, no sensing.
-        let step = p.down(11, 10, NONE, Some(&contact(11, None)), true);
+        let step = p.down(&now(11), 10, NONE, Some(&contact(11, None)), true);
         assert!(step.level_request.is_none());
         match step.next {
             Stage::Shift { origin, .. } => {

@@ -427,7 +427,7 @@ impl Planner {
             } => self.up(tick, &from, ticks, done, carry),
             Stage::Forward { from, ticks, done } => self.forward(tick, &from, ticks, done),
             Stage::Down { since_tick, landed } => {
-                self.down(tick, since_tick, landed, contact, calibrated)
+                self.down(state, since_tick, landed, contact, calibrated)
             }
             Stage::AwaitLevel { request_id, waited } => {
                 self.await_level(tick, request_id, waited, target, !lost_calibration)
