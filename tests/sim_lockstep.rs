@@ -1,5 +1,5 @@
 //! The simulator as a separate process, driven through iceoryx2 only: tick
-//! numbering in lockstep, the bus read limit, the stand check's figures, standing still without
+//! numbering in lockstep, the bus read limit, the bus's pipeline delay, the stand check's figures, standing still without
 //! commands, late joiners, refused NaN goals and a clean shutdown.
 
 mod common;
@@ -182,4 +182,57 @@ fn a_malformed_scenario_is_refused_with_its_key() {
         "{err}"
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn with_the_bus_pipeline_delay_each_answer_applies_a_tick_later() {
+    // `--command-lag-ticks 1`: as a bus master at 16 ms does, tick k + 1
+    // applies the answer to state k - 1; the first tick holds the goals.
+    let ns = unique_namespace("lag");
+    let mut sim = ChildGuard::spawn(
+        "hexapod-sim",
+        &[
+            "--scenario",
+            "flat",
+            "--clock",
+            "lockstep",
+            "--command-lag-ticks",
+            "1",
+        ],
+        &ns,
+    );
+    let ipc = Ipc::open("test-driver", ServiceNames::new(&ns).unwrap()).unwrap();
+    let states = ipc.input(&SERVO_STATE).unwrap();
+    let commands = ipc.output(&JOINT_COMMAND).unwrap();
+    let state = wait_state(&states, 0, Duration::from_secs(20));
+    let stance = goals_of(&state);
+    // Answer k turns the first coxa k units from its goal at start-up.
+    let unit_rad = ax12::units_to_rad(513) - ax12::units_to_rad(512);
+    let turned = |k: u64| {
+        let mut goals = stance;
+        goals[0] = (f64::from(stance[0]) + k as f64 * unit_rad) as f32;
+        goals
+    };
+    let start_units = state.servos[0].goal_units;
+    commands
+        .send(JointCommand::new(0, turned(0), &[0, 1]))
+        .unwrap();
+    let first = wait_state(&states, 1, Duration::from_secs(5));
+    assert_eq!(first.command_tick, hexapod_ipc::messages::NEVER);
+    assert_eq!(first.servos[0].goal_units, start_units);
+    for k in 1..10u64 {
+        commands
+            .send(JointCommand::new(k, turned(k), &[0, 1]))
+            .unwrap();
+        let state = wait_state(&states, k + 1, Duration::from_secs(5));
+        assert_eq!(state.command_tick, k - 1, "tick {}", k + 1);
+        assert_eq!(
+            state.servos[0].goal_units,
+            ax12::rad_to_units(f64::from(turned(k - 1)[0])),
+            "tick {}",
+            k + 1
+        );
+    }
+    sim.signal("INT");
+    assert_eq!(sim.wait_exit(Duration::from_secs(10)), Some(0));
 }

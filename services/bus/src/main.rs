@@ -5,15 +5,14 @@
 
 mod calibrate;
 mod check;
-mod command_pipeline;
 mod link;
 mod master;
 mod query;
 mod scan;
 
 use clap::{Args as ClapArgs, Parser, Subcommand, ValueEnum};
-use command_pipeline::CommandPipeline;
 use hexapod_dynamixel::bus_timing;
+use hexapod_dynamixel::command_pipeline::{self, CommandPipeline};
 use hexapod_ipc::node::{Ipc, StatsReporter, shutdown_flag};
 use hexapod_ipc::service::BoxError;
 use hexapod_ipc::topics::{JOINT_COMMAND, Process, SERVO_STATE, ServiceNames};
@@ -267,11 +266,9 @@ fn run(args: &Args) -> Result<(), BoxError> {
     );
 
     let mut pipeline = CommandPipeline::new(args.command_lag_ticks.unwrap_or_else(|| {
-        command_pipeline::lag_ticks_for(
-            master.timing(),
-            READ_LENGTH,
-            hexapod_model::legs::NUM_JOINTS,
-        )
+        let servos = hexapod_model::legs::NUM_JOINTS;
+        // It reads as many as fit.
+        command_pipeline::lag_ticks_for(master.timing(), READ_LENGTH, servos, servos, TICK_S)
     }));
     eprintln!(
         "hexapod-bus: a tick applies the answer to the state {} tick(s) before the last one",
@@ -284,7 +281,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
     while !shutdown.load(Ordering::Relaxed) {
         let cycle_start = Instant::now();
         while let Some(c) = commands.next()? {
-            pipeline.offer(c);
+            pipeline.offer(c.tick, c);
         }
         let command = pipeline.take(master.tick);
         let (state, report) = master.tick(command.as_ref(), next);

@@ -64,6 +64,14 @@ struct Args {
     /// the direct simulator's reads sample the servos (FTDI default 16 ms).
     #[arg(long, default_value_t = 16.0)]
     latency_timer_ms: f64,
+    /// Ticks between a state and the tick that applies its answer, 0 or 1.
+    /// `1` lags as a bus master at 16 ms with two reads does (its reads
+    /// fill the tick; `hexapod_dynamixel::command_pipeline`). Default 0:
+    /// each answer applies at the next tick. The bus's lag is not yet the
+    /// default because the gait does not yet walk the blocks with it (see
+    /// README, "The bus's pipeline delay in the direct simulator").
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1))]
+    command_lag_ticks: Option<u64>,
     /// Fault injection: drop every Nth reply of the virtual chain.
     #[arg(long, value_name = "N")]
     fault_drop_every: Option<u32>,
@@ -276,14 +284,16 @@ fn run(args: &Args) -> Result<(), BoxError> {
         },
         reads_per_tick: args.reads_per_tick,
         bus_timing,
+        command_lag_ticks: args.command_lag_ticks.unwrap_or(0),
         torque_limit_fault: args.fault_torque_limit,
         max_ticks: args.max_ticks,
     };
     eprintln!(
-        "hexapod-sim: scenario {}, {:?} clock, {} reads per tick, namespace {}",
+        "hexapod-sim: scenario {}, {:?} clock, {} reads per tick, a tick applies the answer to the state {} tick(s) before the last one, namespace {}",
         scenario.name,
         args.clock,
         args.reads_per_tick,
+        options.command_lag_ticks,
         ipc.names.namespace()
     );
     let (stopped, summary) = server::serve(&mut world, &ipc, options, &shutdown)?;

@@ -14,6 +14,7 @@ use crate::servo_chain::{self, Chain};
 use crate::servo_registers;
 use crate::world::{TickInProgress, TickTruth, World};
 use hexapod_dynamixel::bus_timing::BusTiming;
+use hexapod_dynamixel::command_pipeline::CommandPipeline;
 use hexapod_dynamixel::control_table as reg;
 use hexapod_dynamixel::protocol::Instruction;
 use hexapod_ipc::messages::{JointCommand, NEVER, ServoState, SimTruth};
@@ -37,6 +38,10 @@ pub struct ServerOptions {
     /// The bus whose read timing the direct simulator imitates: reads
     /// sample the servos where this bus would, after the goal write.
     pub bus_timing: BusTiming,
+    /// The bus master's pipeline delay at this timing (see
+    /// `hexapod_dynamixel::command_pipeline`): a tick applies the answer to
+    /// the state this many ticks before the last one.
+    pub command_lag_ticks: u64,
     /// Fault injection: (ID, units), that servo's Torque Limit register
     /// at start-up instead of the robot file's (until a master rewrites it,
     /// as a torque-on after an Alarm Shutdown does).
@@ -97,6 +102,7 @@ struct ServoSide<'w> {
     states: Output<ServoState>,
     truths: Output<SimTruth>,
     commands: Input<JointCommand>,
+    pipeline: CommandPipeline<JointCommand>,
     stats: StatsReporter,
     tick: u64,
     command_tick: u64,
@@ -151,6 +157,7 @@ impl<'w> ServoSide<'w> {
             states: ipc.output(&SERVO_STATE)?,
             truths: ipc.output(&SIM_TRUTH)?,
             commands: ipc.input(&JOINT_COMMAND)?,
+            pipeline: CommandPipeline::new(options.command_lag_ticks),
             stats: StatsReporter::of(ipc, Process::Sim)?,
             tick: 0,
             command_tick: NEVER,
@@ -315,6 +322,7 @@ pub fn serve(
         Clock::Lockstep => serve_lockstep(&mut side, &options, shutdown)?,
         Clock::RealTime => serve_realtime(&mut side, &options, shutdown)?,
     };
+    eprintln!("hexapod-sim: {}", side.pipeline.summary());
     Ok((stopped, side.summary))
 }
 
@@ -332,11 +340,13 @@ fn serve_lockstep(
         let waited = Instant::now();
         let answer = side.wait_for_answer(shutdown)?;
         side.summary.waiting += waited.elapsed();
-        let Some(command) = answer else {
+        let Some(answer) = answer else {
             return Ok(Stopped::Shutdown);
         };
+        side.pipeline.offer(answer.tick, answer);
+        let command = side.pipeline.take(side.tick);
         let started = Instant::now();
-        side.step(Some(command))?;
+        side.step(command)?;
         let cycle = started.elapsed();
         side.summary.stepping += cycle;
         side.stats.report(side.tick, cycle)?;
@@ -352,15 +362,14 @@ fn serve_realtime(
 ) -> Result<Stopped, IpcError> {
     let mut clock = RealTimeClock::start();
     let mut timing = RealTimeTiming::default();
-    let mut pending: Option<JointCommand> = None;
     let stopped = loop {
         if let Some(stopped) = side.done(options, shutdown) {
             break stopped;
         }
-        let command = match pending.take() {
-            Some(c) => Some(c),
-            None => side.commands.latest()?,
-        };
+        while let Some(c) = side.commands.next()? {
+            side.pipeline.offer(c.tick, c);
+        }
+        let command = side.pipeline.take(side.tick);
         let started = clock.tick_started(&mut timing);
         side.step(command)?;
         let published = Instant::now();
@@ -384,7 +393,7 @@ fn serve_realtime(
                         answered = true;
                         timing.latencies_s.push(published.elapsed().as_secs_f64());
                     }
-                    pending = Some(c);
+                    side.pipeline.offer(c.tick, c);
                 }
             }
             clock.sleep_to_deadline();

@@ -99,6 +99,7 @@ fn run_args(job: &Job, substeps: Option<usize>) -> RunArgs {
         bus: BusArgs {
             via_bus: false,
             latency_timer_ms: None,
+            command_lag_ticks: None,
         },
         randomize: Some(job.seed),
         substeps,

@@ -123,6 +123,11 @@ pub(crate) struct BusArgs {
     /// Default 16 ms, or 1 ms when `--reads-per-tick` asks for more than 2.
     #[arg(long, value_parser = parse_latency_timer_ms)]
     pub(crate) latency_timer_ms: Option<f64>,
+    /// The servo side's pipeline delay, 0 or 1 tick (`hexapod-sim` and
+    /// `hexapod-bus --command-lag-ticks`). Default: through the bus what
+    /// its timing implies (1 at 16 ms, 0 at 1 ms); the direct simulator 0.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1))]
+    pub(crate) command_lag_ticks: Option<u64>,
 }
 
 /// The latency timer and reads a tick of a trial: given, or from each
@@ -267,6 +272,14 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
         plan
     };
     let mut plan = plan;
+    if let Some(lag) = args.bus.command_lag_ticks {
+        let pipeline = if args.bus.via_bus {
+            "bus"
+        } else {
+            TRUTH_SOURCE
+        };
+        plan.add_args(pipeline, &["--command-lag-ticks", &lag.to_string()])?;
+    }
     if let Some(seed) = args.randomize {
         plan.add_args(TRUTH_SOURCE, &["--randomize", &seed.to_string()])?;
     }

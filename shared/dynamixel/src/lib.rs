@@ -4,6 +4,7 @@
 //! and by the simulator's virtual chain only.
 
 pub mod bus_timing;
+pub mod command_pipeline;
 pub mod control_table;
 pub mod protocol;
 pub mod virtual_servo;

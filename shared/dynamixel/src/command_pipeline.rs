@@ -1,4 +1,5 @@
-//! Which gait command a bus tick applies.
+//! Which gait command a servo tick applies: the bus master's and the
+//! simulator's (which stands in for it, and so must lag as it does).
 //!
 //! The controllers answer each servo state with a command (contact
 //! detector, then gait planner: well under a millisecond when the machine
@@ -14,9 +15,11 @@
 //! `lag_ticks` = 1 a tick applies the answer to the state before the last
 //! one, whichever answers have arrived.
 
-use hexapod_dynamixel::bus_timing::BusTiming;
-use hexapod_ipc::messages::JointCommand;
-use hexapod_model::TICK_S;
+//!
+//! Generic over the command: it is the pipeline of the servo side, which
+//! knows only each command's answered tick (this crate has no IPC types).
+
+use crate::bus_timing::BusTiming;
 
 /// Time the controllers need between a state and their answer for it to
 /// count on making the next tick (with margin for a loaded machine).
@@ -26,17 +29,28 @@ pub const CONTROLLER_BUDGET_S: f64 = 0.003;
 /// ever need.
 const WAITING_CAPACITY: usize = 8;
 
-/// The pipeline delay the bus timing implies: 1 tick when the reads a tick
-/// holds end within the controllers' budget of the next tick, else 0.
-pub fn lag_ticks_for(timing: &BusTiming, read_length: u8, servos: usize) -> u64 {
-    u64::from(timing.busy_s(TICK_S, servos, read_length) > TICK_S - CONTROLLER_BUDGET_S)
+/// The pipeline delay of a servo side that makes `reads` reads of `length`
+/// bytes a tick (at most as many as fit, one a servo): 1 tick when they
+/// end within the controllers' budget of the next tick, else 0.
+pub fn lag_ticks_for(
+    timing: &BusTiming,
+    length: u8,
+    servos: usize,
+    reads: usize,
+    tick_s: f64,
+) -> u64 {
+    let fit = timing.reads_per_tick(tick_s, servos, length).min(servos);
+    let busy =
+        timing.sync_write_cost_s(servos, 2) + reads.min(fit) as f64 * timing.read_cost_s(length);
+    u64::from(busy > tick_s - CONTROLLER_BUDGET_S)
 }
 
-/// Commands in arrival order, and how old the ones applied were.
+/// Commands in arrival order with the tick of the state each answers, and
+/// how old the ones applied were.
 #[derive(Debug)]
-pub struct CommandPipeline {
+pub struct CommandPipeline<C> {
     lag_ticks: u64,
-    waiting: Vec<JointCommand>,
+    waiting: Vec<(u64, C)>,
     /// Ticks in which the command in force answered a state this many
     /// ticks old (index 0: the last published state; the last bucket: that
     /// old or older); a regular pipeline puts every tick in one bucket.
@@ -44,7 +58,7 @@ pub struct CommandPipeline {
     in_force_tick: Option<u64>,
 }
 
-impl CommandPipeline {
+impl<C: Copy> CommandPipeline<C> {
     pub fn new(lag_ticks: u64) -> Self {
         Self {
             lag_ticks,
@@ -58,12 +72,12 @@ impl CommandPipeline {
         self.lag_ticks
     }
 
-    /// A command has arrived.
-    pub fn offer(&mut self, command: JointCommand) {
+    /// A command answering the state of `tick` has arrived.
+    pub fn offer(&mut self, tick: u64, command: C) {
         if self.waiting.len() == WAITING_CAPACITY {
             self.waiting.remove(0);
         }
-        self.waiting.push(command);
+        self.waiting.push((tick, command));
     }
 
     /// The command the next tick applies, given the tick of the last state
@@ -71,25 +85,25 @@ impl CommandPipeline {
     /// `lag_ticks` older, or None to keep the goals in force. A command
     /// answering a state newer than the last published one comes from a
     /// world before a restart of this process: it is due at once, so a
-    /// restarted bus master never waits on a planner's old numbering.
-    pub fn take(&mut self, last_state_tick: u64) -> Option<JointCommand> {
-        let due = |c: &JointCommand| {
-            c.tick > last_state_tick || c.tick + self.lag_ticks <= last_state_tick
+    /// restarted servo side never waits on a planner's old numbering.
+    pub fn take(&mut self, last_state_tick: u64) -> Option<C> {
+        let due = |&(tick, _): &(u64, C)| {
+            tick > last_state_tick || tick + self.lag_ticks <= last_state_tick
         };
         let chosen = self.waiting.iter().rposition(due);
         let taken = chosen.map(|at| {
-            let command = self.waiting[at];
+            let taken = self.waiting[at];
             self.waiting.drain(..=at);
-            command
+            taken
         });
-        if let Some(c) = taken {
-            self.in_force_tick = Some(c.tick.min(last_state_tick));
+        if let Some((tick, _)) = taken {
+            self.in_force_tick = Some(tick.min(last_state_tick));
         }
         if let Some(answered) = self.in_force_tick {
             let age = (last_state_tick - answered).min(self.age_counts.len() as u64 - 1);
             self.age_counts[age as usize] += 1;
         }
-        taken
+        taken.map(|(_, c)| c)
     }
 
     /// The age counts as one line for the log.
@@ -111,19 +125,22 @@ impl CommandPipeline {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hexapod_model::legs::NUM_JOINTS;
 
-    fn answer(tick: u64) -> JointCommand {
-        JointCommand::new(tick, [0.0; NUM_JOINTS], &[])
+    const SERVOS: usize = 18;
+    const TICK_S: f64 = 0.033;
+
+    /// A command answering `tick`, which says which it is.
+    fn answer(p: &mut CommandPipeline<u64>, tick: u64) {
+        p.offer(tick, tick);
     }
 
     #[test]
     fn with_no_delay_the_newest_answer_is_applied() {
         let mut p = CommandPipeline::new(0);
-        p.offer(answer(4));
-        p.offer(answer(5));
-        assert_eq!(p.take(5).map(|c| c.tick), Some(5));
-        assert_eq!(p.take(6).map(|c| c.tick), None);
+        answer(&mut p, 4);
+        answer(&mut p, 5);
+        assert_eq!(p.take(5), Some(5));
+        assert_eq!(p.take(6), None);
         assert_eq!(p.age_counts, [1, 1, 0, 0]);
     }
 
@@ -131,31 +148,31 @@ mod tests {
     fn with_one_tick_delay_an_early_answer_waits_its_turn() {
         let mut p = CommandPipeline::new(1);
         // State 5 published; the answers to 4 and (in a won race) 5 are in.
-        p.offer(answer(4));
-        p.offer(answer(5));
-        assert_eq!(p.take(5).map(|c| c.tick), Some(4));
+        answer(&mut p, 4);
+        answer(&mut p, 5);
+        assert_eq!(p.take(5), Some(4));
         // Next tick: the answer to 5 is due whether or not 6's has come.
-        p.offer(answer(6));
-        assert_eq!(p.take(6).map(|c| c.tick), Some(5));
-        assert_eq!(p.take(7).map(|c| c.tick), Some(6));
+        answer(&mut p, 6);
+        assert_eq!(p.take(6), Some(5));
+        assert_eq!(p.take(7), Some(6));
         assert_eq!(p.age_counts, [0, 3, 0, 0]);
     }
 
     #[test]
     fn a_late_answer_keeps_the_goals_and_counts_as_old() {
         let mut p = CommandPipeline::new(1);
-        p.offer(answer(9));
-        assert_eq!(p.take(10).map(|c| c.tick), Some(9));
+        answer(&mut p, 9);
+        assert_eq!(p.take(10), Some(9));
         // The answer to 10 did not come in time for tick 12.
-        assert_eq!(p.take(11).map(|c| c.tick), None);
+        assert_eq!(p.take(11), None);
         assert_eq!(p.age_counts, [0, 1, 1, 0]);
     }
 
     #[test]
     fn an_answer_from_before_a_restart_is_due_at_once() {
         let mut p = CommandPipeline::new(1);
-        p.offer(answer(5_000));
-        assert_eq!(p.take(3).map(|c| c.tick), Some(5_000));
+        answer(&mut p, 5_000);
+        assert_eq!(p.take(3), Some(5_000));
     }
 
     #[test]
@@ -166,8 +183,10 @@ mod tests {
             latency_timer_ms,
         };
         // 16 ms: two reads end ~32.8 ms into the 33 ms tick.
-        assert_eq!(lag_ticks_for(&at(16.0), 8, NUM_JOINTS), 1);
+        assert_eq!(lag_ticks_for(&at(16.0), 8, SERVOS, SERVOS, TICK_S), 1);
+        // One read a tick ends 16.7 ms in: the answer makes the next tick.
+        assert_eq!(lag_ticks_for(&at(16.0), 8, SERVOS, 1, TICK_S), 0);
         // 1 ms: 18 reads of ~1 ms end ~20 ms in, 13 ms to spare.
-        assert_eq!(lag_ticks_for(&at(1.0), 8, NUM_JOINTS), 0);
+        assert_eq!(lag_ticks_for(&at(1.0), 8, SERVOS, SERVOS, TICK_S), 0);
     }
 }
