@@ -22,7 +22,7 @@ fn a_sagging_supply_stops_the_walk_and_lowers_the_body_onto_the_ground() {
     std::fs::create_dir_all(&dir).unwrap();
     let link = dir.join("servo-bus");
     let sag = format!("{SAG_AT_S}:{SAG_V}");
-    let _sim = ChildGuard::spawn(
+    let mut sim = ChildGuard::spawn(
         "hexapod-sim",
         &[
             "--scenario",
@@ -45,13 +45,13 @@ fn a_sagging_supply_stops_the_walk_and_lowers_the_body_onto_the_ground() {
     let truths = ipc.input(&SIM_TRUTH).unwrap();
     let gaits = ipc.input(&GAIT_STATE).unwrap();
     let states = ipc.input(&SERVO_STATE).unwrap();
-    let _bus = ChildGuard::spawn(
+    let mut bus = ChildGuard::spawn(
         "hexapod-bus",
         &["--port", link.to_str().unwrap(), "--latency-timer-ms", "1"],
         &ns,
     );
-    let _leveller = ChildGuard::spawn("hexapod-leveller", &[], &ns);
-    let _contact = ChildGuard::spawn("hexapod-contact", &[], &ns);
+    let mut leveller = ChildGuard::spawn("hexapod-leveller", &[], &ns);
+    let mut contact = ChildGuard::spawn("hexapod-contact", &[], &ns);
     let mut gait = ChildGuard::spawn("hexapod-gait", &["--gait", "adaptive"], &ns);
 
     let mut truth_log: Vec<SimTruth> = Vec::new();
@@ -61,11 +61,21 @@ fn a_sagging_supply_stops_the_walk_and_lowers_the_body_onto_the_ground() {
     let deadline = Instant::now() + Duration::from_secs(35);
     // Until 5 s after the stop: about 2 s going down, then held.
     while rested_since.is_none_or(|t| truth_log.last().unwrap().time_s < t + 5.0) {
-        assert!(
-            Instant::now() < deadline,
-            "no rest in time; modes {:?}",
-            modes.last()
-        );
+        if Instant::now() >= deadline {
+            // Seen once in CI: not a single gait state in 35 s. Say which
+            // process stopped and why.
+            let logs: Vec<String> = [&mut sim, &mut bus, &mut leveller, &mut contact, &mut gait]
+                .into_iter()
+                .map(ChildGuard::kill_and_stderr)
+                .collect();
+            panic!(
+                "no rest in time; modes {:?}, {} servo states, {} truths\n{}",
+                modes.last(),
+                servo_log.len(),
+                truth_log.len(),
+                logs.join("\n")
+            );
+        }
         while let Some(t) = truths.next().unwrap() {
             truth_log.push(t);
         }

@@ -87,6 +87,21 @@ impl ChildGuard {
         );
     }
 
+    /// Kills the process (if it still runs) and returns what it wrote to
+    /// stderr: for a failing test's message, so that a failure seen once
+    /// (in CI) says which process stopped and why.
+    pub fn kill_and_stderr(&mut self) -> String {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+        let mut text = String::new();
+        if let Some(stderr) = self.child.stderr.as_mut() {
+            let _ = std::io::Read::read_to_string(stderr, &mut text);
+        }
+        format!("--- {} (stderr) ---\n{text}", self.name)
+    }
+
     /// Waits for the exit code, at most `timeout`.
     pub fn wait_exit(&mut self, timeout: Duration) -> Option<i32> {
         let deadline = Instant::now() + timeout;
