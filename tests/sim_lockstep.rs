@@ -42,9 +42,18 @@ fn goals_of(state: &ServoState) -> [f32; NUM_JOINTS] {
 #[test]
 fn lockstep_ticks_reads_and_shutdown() {
     let ns = unique_namespace("lockstep");
+    // No pipeline delay: tick k + 1 applies the answer to k (the delay has
+    // its own test below).
     let mut sim = ChildGuard::spawn(
         "hexapod-sim",
-        &["--scenario", "flat", "--clock", "lockstep"],
+        &[
+            "--scenario",
+            "flat",
+            "--clock",
+            "lockstep",
+            "--command-lag-ticks",
+            "0",
+        ],
         &ns,
     );
     let ipc = Ipc::open("test-driver", ServiceNames::new(&ns).unwrap()).unwrap();

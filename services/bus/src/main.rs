@@ -281,7 +281,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
     while !shutdown.load(Ordering::Relaxed) {
         let cycle_start = Instant::now();
         while let Some(c) = commands.next()? {
-            pipeline.offer(c.tick, c);
+            pipeline.offer(c.tick, c.sender_pid, c);
         }
         let command = pipeline.take(master.tick);
         let (state, report) = master.tick(command.as_ref(), next);

@@ -343,7 +343,7 @@ fn serve_lockstep(
         let Some(answer) = answer else {
             return Ok(Stopped::Shutdown);
         };
-        side.pipeline.offer(answer.tick, answer);
+        side.pipeline.offer(answer.tick, answer.sender_pid, answer);
         let command = side.pipeline.take(side.tick);
         let started = Instant::now();
         side.step(command)?;
@@ -367,7 +367,7 @@ fn serve_realtime(
             break stopped;
         }
         while let Some(c) = side.commands.next()? {
-            side.pipeline.offer(c.tick, c);
+            side.pipeline.offer(c.tick, c.sender_pid, c);
         }
         let command = side.pipeline.take(side.tick);
         let started = clock.tick_started(&mut timing);
@@ -393,7 +393,7 @@ fn serve_realtime(
                         answered = true;
                         timing.latencies_s.push(published.elapsed().as_secs_f64());
                     }
-                    side.pipeline.offer(c.tick, c);
+                    side.pipeline.offer(c.tick, c.sender_pid, c);
                 }
             }
             clock.sleep_to_deadline();

@@ -1,9 +1,10 @@
 //! Judging a trial from ground truth only.
 
-use hexapod_ipc::messages::SimTruth;
+use hexapod_ipc::messages::{JointCommand, ServoState, SimTruth};
 use hexapod_model::TICK_S;
+use hexapod_model::ax12;
 use hexapod_model::kinematics::JointKind;
-use hexapod_model::legs::{LegId, joint_index};
+use hexapod_model::legs::{LegId, NUM_JOINTS, joint_index};
 use hexapod_model::robot::RobotModel;
 use hexapod_model::scenario::{Scenario, Waypoint};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -470,7 +471,7 @@ impl Judge {
 /// in a servo's reading (it stays set until torque is re-enabled).
 #[derive(Debug, Default)]
 pub struct Shutdowns {
-    was_overloaded: [bool; hexapod_model::legs::NUM_JOINTS],
+    was_overloaded: [bool; NUM_JOINTS],
     pub count: u32,
 }
 
@@ -488,17 +489,28 @@ impl Shutdowns {
 }
 
 /// Goal continuity: how far any joint's goal moves from one command to the
-/// next, and from the last command of a gait planner to the first of the
-/// one that replaced it (told apart by the sender's pid).
+/// next, and how far the first command of a gait planner that replaced
+/// another (told apart by the sender's pid) is from the goals in force in
+/// the state it answers: what the servos would feel at the take-over. (Not
+/// from the dead planner's last command: with the bus's pipeline delay that
+/// one was never applied, and the goals in force are a tick behind it.)
 #[derive(Debug, Default)]
 pub struct GoalJumps {
-    previous: Option<([f32; hexapod_model::legs::NUM_JOINTS], u32)>,
+    previous: Option<([f32; NUM_JOINTS], u32)>,
+    /// Goals in force of the last states seen, by tick (rad).
+    in_force: std::collections::VecDeque<(u64, [f64; NUM_JOINTS])>,
+    /// A take-over command whose state has not been seen yet.
+    pending_resume: Option<JointCommand>,
     pub max_jump_rad: f64,
     pub max_resume_jump_rad: f64,
 }
 
+/// States kept for matching take-over commands: the trial drains states and
+/// commands in turn, a few ticks apart at most.
+const STATES_KEPT: usize = 16;
+
 impl GoalJumps {
-    pub fn observe(&mut self, command: &hexapod_ipc::messages::JointCommand) {
+    pub fn observe(&mut self, command: &JointCommand) {
         if let Some((previous, pid)) = self.previous {
             let jump = previous
                 .iter()
@@ -507,10 +519,37 @@ impl GoalJumps {
                 .fold(0.0, f64::max);
             self.max_jump_rad = self.max_jump_rad.max(jump);
             if pid != command.sender_pid {
-                self.max_resume_jump_rad = self.max_resume_jump_rad.max(jump);
+                self.pending_resume = Some(*command);
+                self.judge_resume();
             }
         }
         self.previous = Some((command.goal_rad, command.sender_pid));
+    }
+
+    /// A servo state: its goals in force.
+    pub fn observe_state(&mut self, state: &ServoState) {
+        if self.in_force.len() == STATES_KEPT {
+            self.in_force.pop_front();
+        }
+        let goals = std::array::from_fn(|j| ax12::units_to_rad(state.servos[j].goal_units));
+        self.in_force.push_back((state.tick, goals));
+        self.judge_resume();
+    }
+
+    fn judge_resume(&mut self) {
+        let Some(command) = self.pending_resume else {
+            return;
+        };
+        let Some((_, goals)) = self.in_force.iter().find(|(t, _)| *t == command.tick) else {
+            return;
+        };
+        let jump = goals
+            .iter()
+            .zip(command.goal_rad)
+            .map(|(a, b)| (f64::from(b) - a).abs())
+            .fold(0.0, f64::max);
+        self.max_resume_jump_rad = self.max_resume_jump_rad.max(jump);
+        self.pending_resume = None;
     }
 }
 
@@ -579,6 +618,55 @@ mod tests {
             body_orientation_xyzw: [q.i, q.j, q.k, q.w],
             ..truth(tick)
         }
+    }
+
+    /// A servo state of `tick` whose every goal is `goal_units`.
+    fn state(tick: u64, goal_units: u16) -> ServoState {
+        let reading =
+            hexapod_ipc::messages::ServoReading::read_at(tick, goal_units, goal_units, 0, 120, 30);
+        ServoState {
+            tick,
+            time_s: tick as f64 * TICK_S,
+            command_tick: tick.saturating_sub(2),
+            source: hexapod_ipc::messages::ServoSource::Simulator.into(),
+            reads_this_tick: 2,
+            servos: [reading; NUM_JOINTS],
+        }
+    }
+
+    fn command(tick: u64, goal_units: u16, sender_pid: u32) -> JointCommand {
+        let goal = ax12::units_to_rad(goal_units) as f32;
+        JointCommand {
+            sender_pid,
+            ..JointCommand::new(tick, [goal; NUM_JOINTS], &[])
+        }
+    }
+
+    #[test]
+    fn a_take_over_is_judged_against_the_goals_in_force() {
+        // Planner 1 moves 20 units a tick; with the pipeline delay state 11
+        // shows the goals of its answer to 9. Planner 2 answers 11 holding
+        // them: no jump at the take-over, though 20 units (its step a tick)
+        // back from planner 1's last command.
+        let mut jumps = GoalJumps::default();
+        for tick in 8..=10u64 {
+            jumps.observe_state(&state(tick, 300 + 20 * (tick as u16 - 2)));
+            jumps.observe(&command(tick, 300 + 20 * tick as u16, 1));
+        }
+        // The take-over command arrives before its state is drained.
+        jumps.observe(&command(11, 480, 2));
+        assert_eq!(jumps.max_resume_jump_rad, 0.0);
+        jumps.observe_state(&state(11, 480));
+        assert!(
+            jumps.max_resume_jump_rad < 1e-6,
+            "{}",
+            jumps.max_resume_jump_rad
+        );
+        // Planner 3 takes over with a jump of 10 units from the goals in force.
+        jumps.observe_state(&state(12, 480));
+        jumps.observe(&command(12, 490, 3));
+        let ten_units = ax12::units_to_rad(490) - ax12::units_to_rad(480);
+        assert!((jumps.max_resume_jump_rad - ten_units).abs() < 1e-6);
     }
 
     #[test]

@@ -410,6 +410,7 @@ pub(crate) fn run_one(
         }
         while let Some(state) = servo_states.next().map_err(|e| e.to_string())? {
             shutdowns.observe(&state);
+            jumps.observe_state(&state);
         }
         if progressed {
             last_progress = Instant::now();

@@ -50,7 +50,10 @@ pub fn lag_ticks_for(
 #[derive(Debug)]
 pub struct CommandPipeline<C> {
     lag_ticks: u64,
-    waiting: Vec<(u64, C)>,
+    /// (answered tick, due at once, command), in arrival order.
+    waiting: Vec<(u64, bool, C)>,
+    /// Who sent the last command offered (a process id).
+    last_source: Option<u32>,
     /// Ticks in which the command in force answered a state this many
     /// ticks old (index 0: the last published state; the last bucket: that
     /// old or older); a regular pipeline puts every tick in one bucket.
@@ -63,6 +66,7 @@ impl<C: Copy> CommandPipeline<C> {
         Self {
             lag_ticks,
             waiting: Vec::with_capacity(WAITING_CAPACITY),
+            last_source: None,
             age_counts: [0; 4],
             in_force_tick: None,
         }
@@ -72,12 +76,22 @@ impl<C: Copy> CommandPipeline<C> {
         self.lag_ticks
     }
 
-    /// A command answering the state of `tick` has arrived.
-    pub fn offer(&mut self, tick: u64, command: C) {
+    /// A command answering the state of `tick` has arrived from `source`.
+    /// The first command of a new source (a gait planner restarted after
+    /// the last one died) drops the old one's commands still waiting and is
+    /// due at once: it holds the goals in force, and applying a dead
+    /// planner's step after it was taken over would move the legs one
+    /// tick on and then back (0.15 rad measured on a swinging coxa).
+    pub fn offer(&mut self, tick: u64, source: u32, command: C) {
+        let taken_over = self.last_source.is_some_and(|s| s != source);
+        self.last_source = Some(source);
+        if taken_over {
+            self.waiting.clear();
+        }
         if self.waiting.len() == WAITING_CAPACITY {
             self.waiting.remove(0);
         }
-        self.waiting.push((tick, command));
+        self.waiting.push((tick, taken_over, command));
     }
 
     /// The command the next tick applies, given the tick of the last state
@@ -87,8 +101,8 @@ impl<C: Copy> CommandPipeline<C> {
     /// world before a restart of this process: it is due at once, so a
     /// restarted servo side never waits on a planner's old numbering.
     pub fn take(&mut self, last_state_tick: u64) -> Option<C> {
-        let due = |&(tick, _): &(u64, C)| {
-            tick > last_state_tick || tick + self.lag_ticks <= last_state_tick
+        let due = |&(tick, at_once, _): &(u64, bool, C)| {
+            at_once || tick > last_state_tick || tick + self.lag_ticks <= last_state_tick
         };
         let chosen = self.waiting.iter().rposition(due);
         let taken = chosen.map(|at| {
@@ -96,14 +110,14 @@ impl<C: Copy> CommandPipeline<C> {
             self.waiting.drain(..=at);
             taken
         });
-        if let Some((tick, _)) = taken {
+        if let Some((tick, _, _)) = taken {
             self.in_force_tick = Some(tick.min(last_state_tick));
         }
         if let Some(answered) = self.in_force_tick {
             let age = (last_state_tick - answered).min(self.age_counts.len() as u64 - 1);
             self.age_counts[age as usize] += 1;
         }
-        taken.map(|(_, c)| c)
+        taken.map(|(_, _, c)| c)
     }
 
     /// The age counts as one line for the log.
@@ -131,7 +145,7 @@ mod tests {
 
     /// A command answering `tick`, which says which it is.
     fn answer(p: &mut CommandPipeline<u64>, tick: u64) {
-        p.offer(tick, tick);
+        p.offer(tick, 1, tick);
     }
 
     #[test]
@@ -166,6 +180,21 @@ mod tests {
         // The answer to 10 did not come in time for tick 12.
         assert_eq!(p.take(11), None);
         assert_eq!(p.age_counts, [0, 1, 1, 0]);
+    }
+
+    #[test]
+    fn a_new_planner_takes_over_at_once_and_the_dead_ones_step_is_dropped() {
+        let mut p = CommandPipeline::new(1);
+        answer(&mut p, 4);
+        answer(&mut p, 5);
+        assert_eq!(p.take(5), Some(4));
+        // Planner 1 died after answering 5; planner 2 answers 6 (holding
+        // the goals in force): applied next, 5's step never.
+        p.offer(6, 2, 600);
+        assert_eq!(p.take(6), Some(600));
+        p.offer(7, 2, 700);
+        assert_eq!(p.take(7), None);
+        assert_eq!(p.take(8), Some(700));
     }
 
     #[test]
