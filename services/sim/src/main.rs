@@ -6,7 +6,6 @@ use hexapod_ipc::service::{BoxError, main_of};
 use hexapod_ipc::topics::ServiceNames;
 use hexapod_model::robot::RobotModel;
 use hexapod_model::scenario::Scenario;
-use hexapod_sim::readout::DEFAULT_READS_PER_TICK;
 use hexapod_sim::server::{self, Clock, ServerOptions, Stopped};
 use hexapod_sim::stand;
 use hexapod_sim::world::{PhysicsSettings, World};
@@ -39,9 +38,11 @@ struct Args {
     /// Clock mode when serving.
     #[arg(long, value_enum, default_value = "realtime")]
     clock: ClockArg,
-    /// Servos whose present position is refreshed per tick (the bus's read limit).
-    #[arg(long, default_value_t = DEFAULT_READS_PER_TICK)]
-    reads_per_tick: usize,
+    /// Servos whose present position is refreshed per tick (the bus's read
+    /// limit). Default: as many as the latency timer fits (2 at 16 ms, 18
+    /// at 1 ms), as the bus master would read.
+    #[arg(long)]
+    reads_per_tick: Option<usize>,
     /// Physics steps per 33 ms tick.
     #[arg(long, default_value_t = PhysicsSettings::default().substeps)]
     substeps: usize,
@@ -190,12 +191,10 @@ fn run(args: &Args) -> Result<(), BoxError> {
     if args.substeps == 0 || args.solver_iterations == 0 {
         return Err("--substeps and --solver-iterations must be at least 1".into());
     }
-    if args.reads_per_tick > hexapod_model::legs::NUM_JOINTS {
-        return Err(format!(
-            "--reads-per-tick must be at most 18, got {}",
-            args.reads_per_tick
-        )
-        .into());
+    if let Some(reads) = args.reads_per_tick
+        && reads > hexapod_model::legs::NUM_JOINTS
+    {
+        return Err(format!("--reads-per-tick must be at most 18, got {reads}").into());
     }
     let settings = PhysicsSettings {
         substeps: args.substeps,
@@ -224,6 +223,9 @@ fn run(args: &Args) -> Result<(), BoxError> {
         return_delay_us: 0,
         latency_timer_ms: args.latency_timer_ms,
     };
+    let reads_per_tick = args
+        .reads_per_tick
+        .unwrap_or_else(|| hexapod_sim::readout::reads_per_tick_of(&bus_timing));
 
     if let Some(seconds) = args.stand {
         if !(seconds.is_finite() && seconds > 0.0) {
@@ -283,7 +285,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
             ClockArg::Realtime => Clock::RealTime,
             ClockArg::Lockstep => Clock::Lockstep,
         },
-        reads_per_tick: args.reads_per_tick,
+        reads_per_tick,
         bus_timing,
         command_lag_ticks: args.command_lag_ticks.unwrap_or(0),
         torque_limit_fault: args.fault_torque_limit,
@@ -293,7 +295,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
         "hexapod-sim: scenario {}, {:?} clock, {} reads per tick, a tick applies the answer to the state {} tick(s) before the last one, namespace {}",
         scenario.name,
         args.clock,
-        args.reads_per_tick,
+        reads_per_tick,
         options.command_lag_ticks,
         ipc.names.namespace()
     );

@@ -9,8 +9,14 @@ use hexapod_dynamixel::bus_timing::{BusTiming, READ_REQUEST_BYTES};
 use hexapod_ipc::messages::{ServoReading, ServoSource, ServoState};
 use hexapod_model::legs::NUM_JOINTS;
 
-/// The bus master's default (the paper's measured limit).
-pub const DEFAULT_READS_PER_TICK: usize = 2;
+/// Reads a tick of a bus with this timing: as many as fit after the goals'
+/// SYNC_WRITE (2 at the FTDI default 16 ms, the paper's measured limit; 18
+/// at 1 ms), as the bus master plans them.
+pub fn reads_per_tick_of(timing: &BusTiming) -> usize {
+    timing
+        .reads_per_tick(hexapod_model::TICK_S, NUM_JOINTS, READ_LENGTH)
+        .min(NUM_JOINTS)
+}
 
 pub use hexapod_dynamixel::bus_timing::SERVO_READ_LENGTH as READ_LENGTH;
 
@@ -127,6 +133,18 @@ impl Readout {
 mod tests {
     use super::*;
     use hexapod_ipc::messages::NEVER;
+
+    #[test]
+    fn the_reads_a_tick_follow_the_latency_timer() {
+        let at = |latency_timer_ms: f64| BusTiming {
+            baud: 1_000_000,
+            return_delay_us: 0,
+            latency_timer_ms,
+        };
+        // 16 ms a read: two fit in 33 ms after the SYNC_WRITE; 1 ms: all 18.
+        assert_eq!(reads_per_tick_of(&at(16.0)), 2);
+        assert_eq!(reads_per_tick_of(&at(1.0)), 18);
+    }
 
     fn sample(present_units: u16, load_raw: u16) -> Sample {
         Sample {
