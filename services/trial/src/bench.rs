@@ -32,6 +32,11 @@ pub struct BenchArgs {
     /// Physics steps per tick (default: the simulator's).
     #[arg(long)]
     substeps: Option<usize>,
+    /// The direct simulator's pipeline delay, 0 or 1 tick (`hexapod-trial
+    /// run --command-lag-ticks`; default the simulator's, 0). Not in the
+    /// CSV columns: the rows' `rerun` command carries it.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1))]
+    command_lag_ticks: Option<u64>,
     /// Only these terrains (comma separated; default: every built-in).
     #[arg(long, value_delimiter = ',')]
     scenarios: Vec<String>,
@@ -86,7 +91,7 @@ fn jobs(args: &BenchArgs) -> Result<Vec<Job>, String> {
     Ok(jobs)
 }
 
-fn run_args(job: &Job, substeps: Option<usize>) -> RunArgs {
+fn run_args(job: &Job, args: &BenchArgs) -> RunArgs {
     RunArgs {
         scenario: job.scenario.clone(),
         gait: job.gait,
@@ -99,10 +104,10 @@ fn run_args(job: &Job, substeps: Option<usize>) -> RunArgs {
         bus: BusArgs {
             via_bus: false,
             latency_timer_ms: None,
-            command_lag_ticks: None,
+            command_lag_ticks: args.command_lag_ticks,
         },
         randomize: Some(job.seed),
-        substeps,
+        substeps: args.substeps,
         end_when_stuck: true,
         csv_row: false,
         heading_hold: false,
@@ -124,6 +129,9 @@ fn command(args: &RunArgs) -> String {
     }
     if let Some(k) = args.substeps {
         line.push_str(&format!(" --substeps {k}"));
+    }
+    if let Some(lag) = args.bus.command_lag_ticks {
+        line.push_str(&format!(" --command-lag-ticks {lag}"));
     }
     if args.end_when_stuck {
         line.push_str(" --end-when-stuck");
@@ -377,7 +385,7 @@ pub fn run(args: &BenchArgs, shutdown: &AtomicBool) -> Result<(), String> {
     let all = jobs(args)?;
     if args.list {
         for job in &all {
-            println!("{} --csv-row", command(&run_args(job, args.substeps)));
+            println!("{} --csv-row", command(&run_args(job, args)));
         }
         return Ok(());
     }
@@ -398,7 +406,7 @@ pub fn run(args: &BenchArgs, shutdown: &AtomicBool) -> Result<(), String> {
                     if shutdown.load(std::sync::atomic::Ordering::Relaxed) {
                         break;
                     }
-                    let run = run_args(&job, args.substeps);
+                    let run = run_args(&job, args);
                     let quiet = |_line: String| {};
                     match run_one(&run, shutdown, &quiet) {
                         Ok(report) => {
