@@ -2,7 +2,6 @@
 
 use hexapod_ipc::messages::{JointCommand, ServoState, SimTruth};
 use hexapod_model::TICK_S;
-use hexapod_model::ax12;
 use hexapod_model::kinematics::JointKind;
 use hexapod_model::legs::{LegId, NUM_JOINTS, joint_index};
 use hexapod_model::robot::RobotModel;
@@ -531,8 +530,8 @@ impl GoalJumps {
         if self.in_force.len() == STATES_KEPT {
             self.in_force.pop_front();
         }
-        let goals = std::array::from_fn(|j| ax12::units_to_rad(state.servos[j].goal_units));
-        self.in_force.push_back((state.tick, goals));
+        self.in_force
+            .push_back((state.tick, state.goals_in_force_rad()));
         self.judge_resume();
     }
 
@@ -606,6 +605,7 @@ impl TruthCsv {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hexapod_model::ax12;
 
     fn truth(tick: u64) -> SimTruth {
         SimTruth::at_rest(tick)

@@ -203,6 +203,14 @@ pub struct ServoState {
     pub servos: [ServoReading; NUM_JOINTS],
 }
 
+impl ServoState {
+    /// The goals in force, radians in the joint frame (what the servos are
+    /// driven to this tick, to the unit they were written in).
+    pub fn goals_in_force_rad(&self) -> [f64; NUM_JOINTS] {
+        std::array::from_fn(|j| hexapod_model::ax12::units_to_rad(self.servos[j].goal_units))
+    }
+}
+
 /// Goals for all 18 servos and the servos to read on the next tick.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize)]
 #[repr(C)]

@@ -144,9 +144,9 @@ impl Planner {
         if state.command_tick == NEVER || state.command_tick + 1 >= state.tick {
             return;
         }
+        let goals = state.goals_in_force_rad();
         let i = leg.index() * 3;
-        let in_force: [f64; 3] =
-            std::array::from_fn(|j| ax12::units_to_rad(state.servos[i + j].goal_units));
+        let in_force = [goals[i], goals[i + 1], goals[i + 2]];
         // Its height only (the steps down are vertical), and only upwards:
         // a foot is never pushed down for a contact.
         let z = self.robot.leg_geometry(leg).forward(&in_force).z;

@@ -9,8 +9,7 @@
 use super::pattern::{self, LegSet};
 use super::{Goals, Planner, PlannerEvent, Stage, Step};
 use hexapod_ipc::messages::ServoState;
-use hexapod_model::ax12;
-use hexapod_model::legs::{LegId, NUM_JOINTS, NUM_LEGS};
+use hexapod_model::legs::{LegId, NUM_LEGS};
 use hexapod_model::plane::Plane;
 use nalgebra::Vector3;
 
@@ -28,9 +27,7 @@ impl Planner {
     /// stance point (the metachronal order swings the rearmost foot next).
     /// This tick's command holds the goals exactly.
     pub(super) fn resume(&mut self, state: &ServoState, calibrated: bool) -> Step {
-        for j in 0..NUM_JOINTS {
-            self.angles[j] = ax12::units_to_rad(state.servos[j].goal_units);
-        }
+        self.angles = state.goals_in_force_rad();
         for leg in LegId::ALL {
             let i = leg.index() * 3;
             let angles = [self.angles[i], self.angles[i + 1], self.angles[i + 2]];
