@@ -79,8 +79,13 @@ impl BusTiming {
     /// How long the bus is busy in a tick: the goals' SYNC_WRITE, then as
     /// many reads of `length` bytes as fit (never more than one a servo).
     pub fn busy_s(&self, tick_s: f64, servos: usize, length: u8) -> f64 {
-        let reads = self.reads_per_tick(tick_s, servos, length).min(servos);
-        self.sync_write_cost_s(servos, 2) + reads as f64 * self.read_cost_s(length)
+        self.busy_with_reads_s(tick_s, servos, length, servos)
+    }
+
+    /// As `busy_s`, for a servo side that makes at most `reads` reads.
+    pub fn busy_with_reads_s(&self, tick_s: f64, servos: usize, length: u8, reads: usize) -> f64 {
+        let fit = self.reads_per_tick(tick_s, servos, length).min(servos);
+        self.sync_write_cost_s(servos, 2) + reads.min(fit) as f64 * self.read_cost_s(length)
     }
 }
 

@@ -39,9 +39,7 @@ pub fn lag_ticks_for(
     reads: usize,
     tick_s: f64,
 ) -> u64 {
-    let fit = timing.reads_per_tick(tick_s, servos, length).min(servos);
-    let busy =
-        timing.sync_write_cost_s(servos, 2) + reads.min(fit) as f64 * timing.read_cost_s(length);
+    let busy = timing.busy_with_reads_s(tick_s, servos, length, reads);
     u64::from(busy > tick_s - CONTROLLER_BUDGET_S)
 }
 
