@@ -39,23 +39,26 @@ fn goals_of(state: &ServoState) -> [f32; NUM_JOINTS] {
     std::array::from_fn(|j| ax12::units_to_rad(state.servos[j].goal_units) as f32)
 }
 
+/// The lockstep simulator on flat ground with this pipeline delay.
+fn lockstep_sim_on_flat(ns: &str, command_lag_ticks: u64) -> ChildGuard {
+    let lag = command_lag_ticks.to_string();
+    let args = [
+        "--scenario",
+        "flat",
+        "--clock",
+        "lockstep",
+        "--command-lag-ticks",
+        &lag,
+    ];
+    ChildGuard::spawn("hexapod-sim", &args, ns)
+}
+
 #[test]
 fn lockstep_ticks_reads_and_shutdown() {
     let ns = unique_namespace("lockstep");
     // No pipeline delay: tick k + 1 applies the answer to k (the delay has
     // its own test below).
-    let mut sim = ChildGuard::spawn(
-        "hexapod-sim",
-        &[
-            "--scenario",
-            "flat",
-            "--clock",
-            "lockstep",
-            "--command-lag-ticks",
-            "0",
-        ],
-        &ns,
-    );
+    let mut sim = lockstep_sim_on_flat(&ns, 0);
     let ipc = Ipc::open("test-driver", ServiceNames::new(&ns).unwrap()).unwrap();
     let states = ipc.input(&SERVO_STATE).unwrap();
     let truths = ipc.input(&SIM_TRUTH).unwrap();
@@ -198,18 +201,7 @@ fn with_the_bus_pipeline_delay_each_answer_applies_a_tick_later() {
     // `--command-lag-ticks 1`: as a bus master at 16 ms does, tick k + 1
     // applies the answer to state k - 1; the first tick holds the goals.
     let ns = unique_namespace("lag");
-    let mut sim = ChildGuard::spawn(
-        "hexapod-sim",
-        &[
-            "--scenario",
-            "flat",
-            "--clock",
-            "lockstep",
-            "--command-lag-ticks",
-            "1",
-        ],
-        &ns,
-    );
+    let mut sim = lockstep_sim_on_flat(&ns, 1);
     let ipc = Ipc::open("test-driver", ServiceNames::new(&ns).unwrap()).unwrap();
     let states = ipc.input(&SERVO_STATE).unwrap();
     let commands = ipc.output(&JOINT_COMMAND).unwrap();
