@@ -54,6 +54,27 @@ pub const STANCE_TOLERANCE_UNITS: u16 = 2;
 /// sides of that gap by a margin of the threshold or more.
 const JOINED_LATE_LAG_PER_STEP: f64 = 1.5;
 
+/// How far a free femur's error scatters above its lag, per unit of the
+/// goal's step per tick. Measured through the bus at 16 ms (6 trials on flat
+/// ground, 366 free-air readings at fast steps of 12-16 units): the error
+/// minus the step has median -2 units and 95th percentile +2, so 4 units,
+/// about a quarter of the step, separate a typical reading from the top of
+/// the spread, and one reading in 80 descents went 3 units over the step and
+/// fired in the air (2.7-3.5 cm above the ground: the leg then stood on
+/// nothing and the body tipped 4 deg onto four legs). At the small steps
+/// near the ground (6-8 units) the margin is 1.5-2 units, under e_thr
+/// (about 2.4), so it changes nothing there, where a contact's first
+/// reading shows only 3-6 units over the step; at fast steps a contact's
+/// error grows by the whole step each tick, so a margin of 4 units costs
+/// at most a part of a tick.
+const SPEED_NOISE_PER_STEP: f64 = 0.25;
+
+/// The smallest excess over the expected free-air error that counts as a
+/// contact: the threshold, or the speed's scatter where that is larger.
+fn contact_margin_units(threshold_units: f64, goal_step_units: f64, per_step: f64) -> f64 {
+    threshold_units.max(per_step * goal_step_units.max(0.0))
+}
+
 /// What the detector reports for the log.
 #[derive(Debug, Clone, PartialEq)]
 pub enum DetectorEvent {
@@ -74,6 +95,7 @@ pub enum DetectorEvent {
         present_units: u16,
         goal_step_units: f64,
         expected_units: f64,
+        sampled_after_goal_us: u32,
     },
 }
 
@@ -96,10 +118,12 @@ impl fmt::Display for DetectorEvent {
                 present_units,
                 goal_step_units,
                 expected_units,
+                sampled_after_goal_us,
             } => write!(
                 f,
                 "tick {tick} {leg}: goal {goal_units} present {present_units} \
-                 step {goal_step_units} expected {expected_units:.2}"
+                 step {goal_step_units} expected {expected_units:.2} \
+                 sampled {sampled_after_goal_us} us"
             ),
         }
     }
@@ -125,6 +149,10 @@ pub struct DetectorConfig {
     /// Contact whatever the baseline once the raw error passes this fraction
     /// of the compliance slope, i.e. of full torque (servo safety).
     pub max_error_slope_fraction: f64,
+    /// The threshold is at least this times the goal's step per tick: a
+    /// femur moving in free air scatters about its lag in proportion to its
+    /// speed (see [`SPEED_NOISE_PER_STEP`]).
+    pub speed_noise_per_step: f64,
 }
 
 impl Default for DetectorConfig {
@@ -134,6 +162,7 @@ impl Default for DetectorConfig {
             calibration_samples: 4,
             ignored_readings: 2,
             max_error_slope_fraction: 1.0,
+            speed_noise_per_step: SPEED_NOISE_PER_STEP,
         }
     }
 }
@@ -402,8 +431,10 @@ impl Detector {
             present_units: femur.present_units,
             goal_step_units: goal_step,
             expected_units: expected,
+            sampled_after_goal_us: femur.sampled_after_goal_us,
         });
-        if error - expected > threshold || error > ceiling {
+        let margin = contact_margin_units(threshold, goal_step, config.speed_noise_per_step);
+        if error - expected > margin || error > ceiling {
             t.in_contact = true;
             t.contact_tick = state.tick;
             t.foot_body_m = foot;
@@ -724,6 +755,54 @@ mod tests {
                 "growing lag taken for contact at tick {tick}"
             );
         }
+    }
+
+    #[test]
+    fn a_fast_descent_scattering_about_its_lag_is_not_a_contact() {
+        // Measured through the bus at 16 ms (RR's first descent, read 117 us
+        // after each goal write): 14-16-unit steps, the error 11, 16, 12, 19
+        // units. The last is 3 units over its step, more than e_thr (2.5)
+        // but inside the speed's scatter (a quarter of 16 = 4 units): it
+        // fired 3 cm above the ground before the margin.
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(LegId::RR));
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let readings = [
+            (243u16, 236u16),
+            (258, 249),
+            (273, 262),
+            (287, 271),
+            (301, 289),
+            (317, 298),
+        ];
+        for (i, &(goal, present)) in readings.iter().enumerate() {
+            let tick = 1 + i as u64;
+            femurs[LegId::RR.index()] = (goal, present, true);
+            let mut s = state(tick, femurs);
+            s.servos[joint_index(LegId::RR, JointKind::Femur)].sampled_after_goal_us = 117;
+            let c = d.update(&s, Some(&g)).contact;
+            assert!(
+                !c.legs[LegId::RR.index()].in_contact.get(),
+                "free-air scatter taken for contact at tick {tick}"
+            );
+        }
+        // The foot meets the ground: the femur stops while the goal goes on,
+        // 7 units over the step.
+        femurs[LegId::RR.index()] = (333, 310, true);
+        let mut s = state(7, femurs);
+        s.servos[joint_index(LegId::RR, JointKind::Femur)].sampled_after_goal_us = 117;
+        let c = d.update(&s, Some(&g)).contact;
+        assert!(c.legs[LegId::RR.index()].in_contact.get());
+    }
+
+    #[test]
+    fn the_contact_margin_is_the_threshold_or_the_speeds_scatter() {
+        // 16-unit steps: a quarter is 4 units, over e_thr 2.4.
+        assert!((contact_margin_units(2.4, 16.0, 0.25) - 4.0).abs() < 1e-12);
+        // 7-unit steps (near the ground): 1.75 units, so e_thr holds.
+        assert!((contact_margin_units(2.4, 7.0, 0.25) - 2.4).abs() < 1e-12);
+        // A goal held or moving up: the threshold alone.
+        assert!((contact_margin_units(2.4, -16.0, 0.25) - 2.4).abs() < 1e-12);
     }
 
     #[test]
