@@ -314,6 +314,11 @@ pub struct Planner {
     pub clipped_shifts: u64,
     /// Ticks a lowering leg was held for want of a contact state.
     pub blind_ticks: u64,
+    /// Each femur's last fresh reading's distance below its goal in force
+    /// (present minus goal, units: positive while a lifting femur lags).
+    femur_below_goal_units: [i32; NUM_LEGS],
+    /// Ticks the swing forward has waited for the lift to be felt.
+    lift_wait_ticks: u32,
     /// An overloaded leg being relieved (see `health`).
     relief: Option<health::Relief>,
     /// Walk commands and the cycle motion in force (see `command`).
@@ -347,6 +352,8 @@ impl Planner {
             unreachable: 0,
             clipped_shifts: 0,
             blind_ticks: 0,
+            femur_below_goal_units: [0; NUM_LEGS],
+            lift_wait_ticks: 0,
             relief: None,
             steering: command::Steering::new(config.stride_m, config.nominal_step_ticks()),
             odometry: heading::Odometry::new(false),
@@ -384,6 +391,12 @@ impl Planner {
         let tick = state.tick;
         self.steering.now_tick = tick;
         self.odometry_tick(state);
+        for leg in LegId::ALL {
+            let femur = state.servos[joint_index(leg, JointKind::Femur)];
+            if femur.fresh.get() {
+                self.femur_below_goal_units[leg.index()] = -femur.error_units();
+            }
+        }
         // Whether the contact detector has a calibration: its own word when
         // it speaks (it may have restarted without one), else whether its
         // calibration message is here.
@@ -542,8 +555,29 @@ impl Planner {
         self.swing = swing;
         self.liftoff = self.feet;
         let lift = Vector3::new(0.0, 0.0, self.config.lift_m);
-        let to = std::array::from_fn(|i| self.feet[i] + lift);
-        let ticks = self.swing_ticks(&self.feet, &to, self.config.up_ticks);
+        // A lift carried with the shift rises from where its feet stand in
+        // the world (see `up`), so its pace is that of the path from the
+        // feet now to above their places at the shift's end, with the
+        // the lift's own linear profile (the goal-jump test holds every
+        // paced gait within the servos' pace on it).
+        let ticks = match carry.as_ref().filter(|c| c.lift_delay == 0) {
+            Some(c) if pattern::paced_by_servo_speed(self.config.kind) => {
+                let end = c.feet_after(c.ticks);
+                let to = std::array::from_fn(|i| end[i] + lift);
+                let legs: Vec<LegId> = members(&swing).collect();
+                self.move_ticks(
+                    &legs,
+                    &self.feet,
+                    &to,
+                    self.config.swing_speed_fraction,
+                    |s| s,
+                )
+            }
+            _ => {
+                let to = std::array::from_fn(|i| self.feet[i] + lift);
+                self.swing_ticks(&self.feet, &to, self.config.up_ticks)
+            }
+        };
         if let Some(c) = carry.as_mut().filter(|c| c.lift_delay == 0) {
             // The lift takes this long anyway: a shift as slow costs no
             // time and asks the standing legs less.
@@ -1067,8 +1101,9 @@ mod tests {
             assert!((p.feet[i] - alone.feet[i]).norm() < 1e-9, "{leg}");
             assert!((p.feet[i] - before[i]).norm() > 1e-3, "{leg} moved");
         }
-        // RR rose its lift height above its foothold in the body frame.
-        assert!((p.feet[rr].z - before[rr].z - p.config.lift_m).abs() < 1e-9);
+        // RR rose its lift height above its foothold held in the world,
+        // where the shift alone puts it (its x: `swing`'s unit test).
+        assert!((p.feet[rr].z - alone.feet[rr].z - p.config.lift_m).abs() < 1e-9);
     }
 
     #[test]

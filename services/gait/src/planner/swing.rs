@@ -7,6 +7,15 @@ use super::{CarriedShift, Planner, Stage, Step};
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::Vector3;
 
+/// How far a lifting femur may lag its goal, in units (about 3 deg, a
+/// few millimetres of foot height), and still count as lifted.
+const LIFT_LAG_UNITS: i32 = 10;
+
+/// The longest the swing forward waits for a lift to be felt, in ticks
+/// (a femur that never gets there, say held by an obstacle above it,
+/// swings on after them).
+const MAX_LIFT_WAIT_TICKS: u32 = 4;
+
 impl Planner {
     /// Lifts the swing legs `lift_m` above the feet `from` over `ticks`;
     /// with `carry`, the standing legs meanwhile make the body shift (the
@@ -26,6 +35,7 @@ impl Planner {
     ) -> Step {
         let cfg = self.config;
         let before = self.feet;
+        let mut from = *from;
         if let Some(c) = carry.as_deref_mut().filter(|c| !c.stopped) {
             let moved = c.feet_after((done + 1).min(c.ticks));
             let standing: Vec<LegId> = LegId::ALL
@@ -41,6 +51,18 @@ impl Planner {
             if reachable {
                 for l in standing {
                     self.feet[l.index()] = moved[l.index()];
+                }
+                // The lifting feet rise from where they stand in the world,
+                // as the standing feet are held, not from a point carried
+                // forward with the body: carried, a foot just short of a
+                // block's face was dragged into it and the whole robot
+                // slid back (2-4 cm, 3-7 deg, six feet down), and a foot
+                // waiting to lift was dragged along the ground.
+                for l in members(&self.swing.clone()) {
+                    from[l.index()] = moved[l.index()];
+                    if done < c.lift_delay {
+                        self.feet[l.index()] = moved[l.index()];
+                    }
                 }
             } else {
                 // A pose some foot cannot follow ends the shift where it
@@ -63,7 +85,12 @@ impl Planner {
                 self.move_swing_foot(leg, from[i] + Vector3::new(0.0, 0.0, cfg.lift_m * s));
             }
         }
-        Step::to(if !lifting && !shifting {
+        let wait_for_lift = !lifting && !shifting && self.lift_not_felt();
+        if wait_for_lift {
+            self.lift_wait_ticks += 1;
+        }
+        Step::to(if !lifting && !shifting && !wait_for_lift {
+            self.lift_wait_ticks = 0;
             let top = self.feet;
             let aims = std::array::from_fn(|i| {
                 let aim = self.swing_aim(LegId::ALL[i]);
@@ -84,12 +111,24 @@ impl Planner {
             }
         } else {
             Stage::Up {
-                from: *from,
+                from,
                 ticks,
                 done: done + 1,
                 carry,
             }
         })
+    }
+
+    /// A sensing gait's swing femur, as last read, still lags its lift by
+    /// more than `LIFT_LAG_UNITS`: the foot is not up yet (the lift runs
+    /// at the servos' full speed, and through the bus its goals apply a
+    /// tick late), so the swing forward waits for it, at most
+    /// `MAX_LIFT_WAIT_TICKS`. Swung forward on the commanded lift alone, a
+    /// foot 30-40 units short of it met a block's face ahead.
+    fn lift_not_felt(&self) -> bool {
+        self.senses()
+            && self.lift_wait_ticks < MAX_LIFT_WAIT_TICKS
+            && members(&self.swing).any(|l| self.femur_below_goal_units[l.index()] > LIFT_LAG_UNITS)
     }
 
     /// Moves the lifted legs to their aims over `ticks`, keeping their
@@ -151,6 +190,7 @@ impl Planner {
 #[cfg(test)]
 mod tests {
     use super::super::*;
+    use super::{LIFT_LAG_UNITS, MAX_LIFT_WAIT_TICKS};
 
     fn planner() -> Planner {
         Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive))
@@ -189,6 +229,103 @@ mod tests {
                 // Paced by the servos: a 6 cm swing takes a few ticks.
                 assert!((2..=6).contains(&ticks), "{ticks}");
             }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_swing_forward_waits_for_a_lift_its_femur_has_not_made() {
+        // Measured (short blocks, the pipeline delay on): the femur read
+        // 30-40 units short of its lift when the swing went forward, and
+        // the foot met the face of the block ahead.
+        let mut p = planner();
+        swinging(&mut p, &[LegId::RF]);
+        let from = p.feet;
+        let i = LegId::RF.index();
+        p.femur_below_goal_units[i] = LIFT_LAG_UNITS + 20;
+        let step = p.up(0, &from, 3, 2, None);
+        assert!(
+            matches!(step.next, Stage::Up { done: 3, .. }),
+            "{:?}",
+            step.next
+        );
+        // Held at the top of the lift meanwhile.
+        let top = from[i] + Vector3::new(0.0, 0.0, p.config.lift_m);
+        assert!((p.feet[i] - top).norm() < 1e-9);
+        // Felt within the tolerance: forward.
+        p.femur_below_goal_units[i] = LIFT_LAG_UNITS;
+        let step = p.up(0, &from, 3, 3, None);
+        assert!(
+            matches!(step.next, Stage::Forward { .. }),
+            "{:?}",
+            step.next
+        );
+    }
+
+    #[test]
+    fn a_lift_never_felt_swings_on_after_the_longest_wait() {
+        let mut p = planner();
+        swinging(&mut p, &[LegId::LM]);
+        let from = p.feet;
+        p.femur_below_goal_units[LegId::LM.index()] = 60;
+        let mut done = 2;
+        for _ in 0..MAX_LIFT_WAIT_TICKS {
+            let step = p.up(0, &from, 3, done, None);
+            assert!(matches!(step.next, Stage::Up { .. }), "{:?}", step.next);
+            done += 1;
+        }
+        let step = p.up(0, &from, 3, done, None);
+        assert!(
+            matches!(step.next, Stage::Forward { .. }),
+            "{:?}",
+            step.next
+        );
+    }
+
+    #[test]
+    fn the_open_loop_gait_does_not_wait_for_its_lift() {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Regular));
+        swinging(&mut p, &[LegId::LF]);
+        let from = p.feet;
+        p.femur_below_goal_units[LegId::LF.index()] = 60;
+        let step = p.up(0, &from, 3, 2, None);
+        assert!(
+            matches!(step.next, Stage::Forward { .. }),
+            "{:?}",
+            step.next
+        );
+    }
+
+    #[test]
+    fn a_carried_lift_rises_from_where_the_foot_stands_in_the_world() {
+        // The body moves 2 cm forward over 4 ticks while LF lifts: the
+        // standing feet go 2 cm back in the body frame, and LF's foot goes
+        // back with them as it rises instead of being carried forward.
+        let mut p = planner();
+        swinging(&mut p, &[LegId::LF]);
+        let from = p.feet;
+        let carry = CarriedShift {
+            feet: from,
+            rotation: UnitQuaternion::identity(),
+            origin: Vector3::new(0.02, 0.0, 0.0),
+            ticks: 4,
+            lift_delay: 0,
+            stopped: false,
+        };
+        let held = carry.feet_after(1);
+        let step = p.up(0, &from, 3, 0, Some(Box::new(carry)));
+        let i = LegId::LF.index();
+        let s = p.swing_progress(0, 3);
+        let expected = held[i] + Vector3::new(0.0, 0.0, p.config.lift_m * s);
+        assert!(
+            (p.feet[i] - expected).norm() < 1e-9,
+            "{:?} vs {expected:?}",
+            p.feet[i]
+        );
+        assert!(p.feet[i].x < from[i].x - 1e-4, "went back with the world");
+        // The next tick lifts from there.
+        match step.next {
+            Stage::Up { from: next, .. } => assert_eq!(next[i], held[i]),
             other => panic!("{other:?}"),
         }
     }
