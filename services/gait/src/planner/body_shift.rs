@@ -9,7 +9,7 @@ use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 /// Landings this close to the expected ground count as smooth ground.
-const SMOOTH_GROUND_M: f64 = 0.01;
+pub(super) const SMOOTH_GROUND_M: f64 = 0.01;
 
 impl Planner {
     /// Waits for the leveller's answer to `request_id`; after

@@ -2,14 +2,17 @@
 //! height to its stance point plus half a stride (or to its stance point
 //! itself while stepping back to the default stance).
 
+use super::body_shift::SMOOTH_GROUND_M;
 use super::pattern::{self, members};
 use super::{CarriedShift, Planner, Stage, Step};
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::Vector3;
 
-/// How far a lifting femur may lag its goal, in units (about 3 deg, a
-/// few millimetres of foot height), and still count as lifted.
-const LIFT_LAG_UNITS: i32 = 10;
+/// How far a lifting femur may lag its goal, in units (about 6 deg, a
+/// centimetre of foot height at most), and still count as lifted. On the
+/// short blocks over 4 randomised worlds, 20 units left 6-23 slide ticks a
+/// run against 7-56 with no wait; 10 units cost more time for no fewer.
+const LIFT_LAG_UNITS: i32 = 20;
 
 /// The longest the swing forward waits for a lift to be felt, in ticks
 /// (a femur that never gets there, say held by an obstacle above it,
@@ -119,15 +122,20 @@ impl Planner {
         })
     }
 
-    /// A sensing gait's swing femur, as last read, still lags its lift by
-    /// more than `LIFT_LAG_UNITS`: the foot is not up yet (the lift runs
+    /// A sensing gait on ground that has proven uneven (a landing of the
+    /// last ones more than `SMOOTH_GROUND_M` from where the standing feet
+    /// expected it), whose swing femur, as last read, still lags its lift
+    /// by more than `LIFT_LAG_UNITS`: the foot is not up yet (the lift runs
     /// at the servos' full speed, and through the bus its goals apply a
     /// tick late), so the swing forward waits for it, at most
     /// `MAX_LIFT_WAIT_TICKS`. Swung forward on the commanded lift alone, a
-    /// foot 30-40 units short of it met a block's face ahead.
+    /// foot 30-40 units short of it met the face of a block ahead. On
+    /// ground that has proven smooth there is no face to meet, and the wait
+    /// would cost 6 % of the speed.
     fn lift_not_felt(&self) -> bool {
         self.senses()
             && self.lift_wait_ticks < MAX_LIFT_WAIT_TICKS
+            && self.chooser.surprise_m() >= SMOOTH_GROUND_M
             && members(&self.swing).any(|l| self.femur_below_goal_units[l.index()] > LIFT_LAG_UNITS)
     }
 
@@ -234,7 +242,7 @@ mod tests {
     }
 
     #[test]
-    fn the_swing_forward_waits_for_a_lift_its_femur_has_not_made() {
+    fn on_uneven_ground_the_swing_forward_waits_for_a_lift_its_femur_has_not_made() {
         // Measured (short blocks, the pipeline delay on): the femur read
         // 30-40 units short of its lift when the swing went forward, and
         // the foot met the face of the block ahead.
@@ -243,6 +251,18 @@ mod tests {
         let from = p.feet;
         let i = LegId::RF.index();
         p.femur_below_goal_units[i] = LIFT_LAG_UNITS + 20;
+        // On ground that has proven smooth it swings on at once.
+        let step = p.up(0, &from, 3, 2, None);
+        assert!(
+            matches!(step.next, Stage::Forward { .. }),
+            "{:?}",
+            step.next
+        );
+        // A landing 2 cm off the expected ground: uneven, so it waits.
+        let mut p = planner();
+        swinging(&mut p, &[LegId::RF]);
+        p.femur_below_goal_units[i] = LIFT_LAG_UNITS + 20;
+        p.chooser.observe_landing(0.02);
         let step = p.up(0, &from, 3, 2, None);
         assert!(
             matches!(step.next, Stage::Up { done: 3, .. }),
@@ -267,6 +287,7 @@ mod tests {
         let mut p = planner();
         swinging(&mut p, &[LegId::LM]);
         let from = p.feet;
+        p.chooser.observe_landing(-0.02);
         p.femur_below_goal_units[LegId::LM.index()] = 60;
         let mut done = 2;
         for _ in 0..MAX_LIFT_WAIT_TICKS {
@@ -287,6 +308,7 @@ mod tests {
         let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Regular));
         swinging(&mut p, &[LegId::LF]);
         let from = p.feet;
+        p.chooser.observe_landing(0.02);
         p.femur_below_goal_units[LegId::LF.index()] = 60;
         let step = p.up(0, &from, 3, 2, None);
         assert!(
