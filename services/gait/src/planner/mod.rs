@@ -555,29 +555,8 @@ impl Planner {
         self.swing = swing;
         self.liftoff = self.feet;
         let lift = Vector3::new(0.0, 0.0, self.config.lift_m);
-        // A lift carried with the shift rises from where its feet stand in
-        // the world (see `up`), so its pace is that of the path from the
-        // feet now to above their places at the shift's end, with the
-        // the lift's own linear profile (the goal-jump test holds every
-        // paced gait within the servos' pace on it).
-        let ticks = match carry.as_ref().filter(|c| c.lift_delay == 0) {
-            Some(c) if pattern::paced_by_servo_speed(self.config.kind) => {
-                let end = c.feet_after(c.ticks);
-                let to = std::array::from_fn(|i| end[i] + lift);
-                let legs: Vec<LegId> = members(&swing).collect();
-                self.move_ticks(
-                    &legs,
-                    &self.feet,
-                    &to,
-                    self.config.swing_speed_fraction,
-                    |s| s,
-                )
-            }
-            _ => {
-                let to = std::array::from_fn(|i| self.feet[i] + lift);
-                self.swing_ticks(&self.feet, &to, self.config.up_ticks)
-            }
-        };
+        let to = std::array::from_fn(|i| self.feet[i] + lift);
+        let ticks = self.swing_ticks(&self.feet, &to, self.config.up_ticks);
         if let Some(c) = carry.as_mut().filter(|c| c.lift_delay == 0) {
             // The lift takes this long anyway: a shift as slow costs no
             // time and asks the standing legs less.

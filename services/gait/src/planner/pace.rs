@@ -83,7 +83,7 @@ impl Planner {
     /// ticks of the path from `from` to `to` with progress `profile`.
     /// Points without a joint solution are left out (the planner does not
     /// command them).
-    pub(super) fn move_ticks(
+    fn move_ticks(
         &self,
         legs: &[LegId],
         from: &[Vector3<f64>; NUM_LEGS],

@@ -4,7 +4,7 @@
 
 use super::body_shift::SMOOTH_GROUND_M;
 use super::pattern::{self, members};
-use super::{CarriedShift, Planner, Stage, Step};
+use super::{CarriedShift, Pattern, Planner, Stage, Step};
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::Vector3;
 
@@ -55,16 +55,23 @@ impl Planner {
                 for l in standing {
                     self.feet[l.index()] = moved[l.index()];
                 }
-                // The lifting feet rise from where they stand in the world,
-                // as the standing feet are held, not from a point carried
-                // forward with the body: carried, a foot just short of a
-                // block's face was dragged into it and the whole robot
-                // slid back (2-4 cm, 3-7 deg, six feet down), and a foot
-                // waiting to lift was dragged along the ground.
-                for l in members(&self.swing.clone()) {
-                    from[l.index()] = moved[l.index()];
-                    if done < c.lift_delay {
-                        self.feet[l.index()] = moved[l.index()];
+                // The pentapod's lifting foot rises from where it stands in
+                // the world, as the standing feet are held, not from a
+                // point carried forward with the body: carried, a foot
+                // just short of a block's face was dragged into it and the
+                // whole robot slid back (2-4 cm, 3-7 deg, six feet down),
+                // and a foot waiting to lift was dragged along the ground.
+                // Its shift is small (1.3 cm a step) and the joints keep
+                // their pace (`every_paced_gait_walks_without_a_goal_jump`);
+                // the multi-leg patterns carry only on ground proven smooth,
+                // where there is no face, and their 3-4 cm shifts would
+                // drive a lifting femur past the servos' speed.
+                if self.pattern == Pattern::Pentapod {
+                    for l in members(&self.swing.clone()) {
+                        from[l.index()] = moved[l.index()];
+                        if done < c.lift_delay {
+                            self.feet[l.index()] = moved[l.index()];
+                        }
                     }
                 }
             } else {
