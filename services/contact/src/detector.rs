@@ -55,9 +55,10 @@ pub const STANCE_TOLERANCE_UNITS: u16 = 2;
 const JOINED_LATE_LAG_PER_STEP: f64 = 1.5;
 
 /// How far a free femur's error scatters above its lag, per unit of the
-/// goal's step per tick. Measured through the bus at 16 ms (6 trials on flat
-/// ground, 366 free-air readings at fast steps of 12-16 units): the error
-/// minus the step has median -2 units and 95th percentile +2, so 4 units,
+/// goal's step per tick. Measured through the bus at 16 ms (18 trials on
+/// flat ground, 1115 free-air readings at fast steps of 12-16 units; the
+/// first 6 trials' 366 gave the same): the error minus the step has median
+/// -2 units and 95th percentile +2, so 4 units,
 /// about a quarter of the step, separate a typical reading from the top of
 /// the spread, and one reading in 80 descents went 3 units over the step and
 /// fired in the air (2.7-3.5 cm above the ground: the leg then stood on

@@ -69,9 +69,9 @@ struct Args {
     /// `1` lags as a bus master at 16 ms with two reads does (its reads
     /// fill the tick; `hexapod_dynamixel::command_pipeline`). Default 0:
     /// each answer applies at the next tick. The bus's lag is not yet the
-    /// default: with it the adaptive gait yaws 21-26 deg/m on the paper
-    /// test's blocks (see README, "The pipeline delay in the direct
-    /// simulator").
+    /// default: the paper test's blocks claim for the open-loop gait, one
+    /// world, falls just under its bar with it (see README, "The pipeline
+    /// delay in the direct simulator").
     #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1))]
     command_lag_ticks: Option<u64>,
     /// Fault injection: drop every Nth reply of the virtual chain.

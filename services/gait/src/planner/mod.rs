@@ -317,7 +317,8 @@ pub struct Planner {
     /// Each femur's last fresh reading's distance below its goal in force
     /// (present minus goal, units: positive while a lifting femur lags).
     femur_below_goal_units: [i32; NUM_LEGS],
-    /// Ticks the swing forward has waited for the lift to be felt.
+    /// Ticks the swing forward has waited for this lift to be felt (from 0
+    /// at each `begin_up`).
     lift_wait_ticks: u32,
     /// An overloaded leg being relieved (see `health`).
     relief: Option<health::Relief>,
@@ -554,6 +555,8 @@ impl Planner {
         }
         self.swing = swing;
         self.liftoff = self.feet;
+        // A new lift: a wait cut short by a rest or a stop counts no more.
+        self.lift_wait_ticks = 0;
         let lift = Vector3::new(0.0, 0.0, self.config.lift_m);
         let to = std::array::from_fn(|i| self.feet[i] + lift);
         let ticks = self.swing_ticks(&self.feet, &to, self.config.up_ticks);

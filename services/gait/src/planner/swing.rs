@@ -10,8 +10,9 @@ use nalgebra::Vector3;
 
 /// How far a lifting femur may lag its goal, in units (about 6 deg, a
 /// centimetre of foot height at most), and still count as lifted. On the
-/// short blocks over 4 randomised worlds, 20 units left 6-23 slide ticks a
-/// run against 7-56 with no wait; 10 units cost more time for no fewer.
+/// short blocks over 4 randomised worlds (main 2ce246a, the lift then
+/// repaced), 20 units left 6-23 slide ticks a run against 7-56 with no
+/// wait; in the nominal world 10 units cost more time for no fewer.
 const LIFT_LAG_UNITS: i32 = 20;
 
 /// The longest the swing forward waits for a lift to be felt, in ticks
@@ -100,7 +101,6 @@ impl Planner {
             self.lift_wait_ticks += 1;
         }
         Step::to(if !lifting && !shifting && !wait_for_lift {
-            self.lift_wait_ticks = 0;
             let top = self.feet;
             let aims = std::array::from_fn(|i| {
                 let aim = self.swing_aim(LegId::ALL[i]);
