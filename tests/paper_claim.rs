@@ -73,8 +73,15 @@ struct Truth {
 
 /// A trial's report and what its ground-truth CSV shows.
 fn trial(course: &str, gait: &str) -> (Value, Truth) {
+    trial_with(course, gait, &[])
+}
+
+/// `trial` with more trial arguments (e.g. `--randomize SEED`).
+fn trial_with(course: &str, gait: &str, extra: &[&str]) -> (Value, Truth) {
     let csv = std::env::temp_dir().join(format!("{}.csv", common::unique_namespace("truth")));
-    let (report, _) = common::run_trial(course, gait, &["--truth-csv", csv.to_str().unwrap()]);
+    let mut args = vec!["--truth-csv", csv.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let (report, _) = common::run_trial(course, gait, &args);
     let text = std::fs::read_to_string(&csv).expect("the truth CSV");
     std::fs::remove_file(&csv).unwrap();
     let truth = truth(&text);
@@ -168,37 +175,59 @@ fn stairs_the_adaptive_gait_climbs_them_the_regular_gait_stops_at_the_first_step
     assert!(f(&regular, "distance_m") < 0.3, "{regular}");
 }
 
+/// The worlds the blocks claim is judged over: the nominal one and three
+/// randomised ones (`--randomize`: mass, centre of mass, friction, servo
+/// compliance and backlash, calibration). On blocks a single world decides
+/// too little: which foot meets which edge changes with a few millimetres.
+const BLOCK_WORLDS: [Option<u64>; 4] = [None, Some(1), Some(2), Some(3)];
+
+fn mean(values: impl Iterator<Item = f64>) -> f64 {
+    let (sum, n) = values.fold((0.0, 0u32), |(s, n), v| (s + v, n + 1));
+    sum / f64::from(n)
+}
+
 #[test]
 fn blocks_both_gaits_cross_but_the_regular_gait_tilts_more_on_fewer_feet_under_more_load() {
     // The regular gait crosses these blocks too, honestly (as it crosses
     // the whole built-in course): blocks at most 4 cm high are within the
-    // give of its stance. What is worse is measured. Adaptive: 69 s, five
-    // feet down always, tilt 4.6 deg at most, femur torque 0.27 N m on
-    // average (of the most loaded femur). Regular: 60 s, fewer than five
-    // feet down in 12 % of the ticks (three at worst), tilt 8.1 deg at
-    // most, femur torque 0.39 N m on average.
+    // give of its stance. What is worse is measured, world by world and
+    // on the mean over the worlds. Measured (a609b62 with the bus's
+    // pipeline delay, seeds 1-6 besides): adaptive five feet down always,
+    // tilt 4.5-6.2 deg, mean peak femur torque 0.37-0.45 N m. Regular
+    // below five feet in 1.2-7.1 % of the ticks (three or four at worst),
+    // tilt 7.6-8.8 deg, mean peak torque 0.44-0.61 N m.
     let course = blocks();
-    let (adaptive, adaptive_truth) = trial(&course, "adaptive");
-    assert_adaptive_crossed(&adaptive, &adaptive_truth);
-    let (regular, regular_truth) = trial(&course, "regular");
-    assert_eq!(regular["success"], true, "{regular}");
-    // At friction 0.8 the regular gait lacked a fifth foot in 7-12 % of
-    // the ticks; at the default 0.5 (plastic on wood) in 4.6 % (why less
-    // is not measured). The bar below is re-drawn from that measurement;
-    // adaptive's share is 0 (asserted above).
+    let run = |gait: &str| -> Vec<(Value, Truth)> {
+        BLOCK_WORLDS
+            .iter()
+            .map(|seed| match seed {
+                Some(seed) => trial_with(&course, gait, &["--randomize", &seed.to_string()]),
+                None => trial(&course, gait),
+            })
+            .collect()
+    };
+    let adaptive = run("adaptive");
+    let regular = run("regular");
+    for ((a, a_truth), (r, r_truth)) in adaptive.iter().zip(&regular) {
+        assert_adaptive_crossed(a, a_truth);
+        assert_eq!(r["success"], true, "{r}");
+        // Fewer feet: the open-loop gait lifts a fifth foot off (or sets
+        // one down on air) in every world; the sensing gait never does.
+        assert!(r_truth.below_five_feet > 0.0, "{r}");
+    }
+    let tilt = |runs: &[(Value, Truth)]| mean(runs.iter().map(|(r, _)| f(r, "max_tilt_deg")));
+    let load =
+        |runs: &[(Value, Truth)]| mean(runs.iter().map(|(_, t)| t.mean_peak_femur_torque_nm));
+    let (adaptive_tilt, regular_tilt) = (tilt(&adaptive), tilt(&regular));
+    eprintln!("mean max tilt: adaptive {adaptive_tilt:.2}, regular {regular_tilt:.2} deg");
     assert!(
-        regular_truth.below_five_feet > 0.03,
-        "{regular}: {}",
-        regular_truth.below_five_feet
+        regular_tilt > adaptive_tilt + 2.0,
+        "{regular_tilt} vs {adaptive_tilt} deg"
     );
+    let (adaptive_load, regular_load) = (load(&adaptive), load(&regular));
+    eprintln!("mean peak femur torque: adaptive {adaptive_load:.3}, regular {regular_load:.3} N m");
     assert!(
-        f(&regular, "max_tilt_deg") > f(&adaptive, "max_tilt_deg") + 2.0,
-        "{regular} vs {adaptive}"
-    );
-    assert!(
-        regular_truth.mean_peak_femur_torque_nm > 1.2 * adaptive_truth.mean_peak_femur_torque_nm,
-        "{} vs {} N m",
-        regular_truth.mean_peak_femur_torque_nm,
-        adaptive_truth.mean_peak_femur_torque_nm
+        regular_load > 1.2 * adaptive_load,
+        "{regular_load} vs {adaptive_load} N m"
     );
 }

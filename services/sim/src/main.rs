@@ -66,12 +66,11 @@ struct Args {
     #[arg(long, default_value_t = 16.0)]
     latency_timer_ms: f64,
     /// Ticks between a state and the tick that applies its answer, 0 or 1.
-    /// `1` lags as a bus master at 16 ms with two reads does (its reads
-    /// fill the tick; `hexapod_dynamixel::command_pipeline`). Default 0:
-    /// each answer applies at the next tick. The bus's lag is not yet the
-    /// default: the paper test's blocks claim for the open-loop gait, one
-    /// world, falls just under its bar with it (see README, "The pipeline
-    /// delay in the direct simulator").
+    /// Default: the lag a bus master has at this baud, latency and read
+    /// count (`hexapod_dynamixel::command_pipeline::lag_ticks_for`): 1 at
+    /// 16 ms with two reads, whose reads fill the tick. So the direct and
+    /// the bus paths see the same delay. `0` is the kinder simulator of
+    /// before, each answer applied at the next tick.
     #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1))]
     command_lag_ticks: Option<u64>,
     /// Fault injection: drop every Nth reply of the virtual chain.
@@ -287,7 +286,15 @@ fn run(args: &Args) -> Result<(), BoxError> {
         },
         reads_per_tick,
         bus_timing,
-        command_lag_ticks: args.command_lag_ticks.unwrap_or(0),
+        command_lag_ticks: args.command_lag_ticks.unwrap_or_else(|| {
+            hexapod_dynamixel::command_pipeline::lag_ticks_for(
+                &bus_timing,
+                hexapod_dynamixel::bus_timing::SERVO_READ_LENGTH,
+                hexapod_model::legs::NUM_JOINTS,
+                reads_per_tick,
+                hexapod_model::TICK_S,
+            )
+        }),
         torque_limit_fault: args.fault_torque_limit,
         max_ticks: args.max_ticks,
     };
