@@ -314,9 +314,13 @@ pub struct Planner {
     pub clipped_shifts: u64,
     /// Ticks a lowering leg was held for want of a contact state.
     pub blind_ticks: u64,
-    /// Each femur's last fresh reading's distance below its goal in force
-    /// (present minus goal, units: positive while a lifting femur lags).
-    femur_below_goal_units: [i32; NUM_LEGS],
+    /// Each femur's last fresh reading's distance short of the planner's
+    /// own latest goal for it (present minus that goal, units: positive
+    /// while a lifting femur lags). Not the goal in force the state shows:
+    /// through the bus at 16 ms (and the direct simulator, which lags as
+    /// the bus does) that is a tick older, and a femur that had caught up
+    /// with it was still 20-30 units short of the lift's top.
+    femur_short_of_command_units: [i32; NUM_LEGS],
     /// Ticks the swing forward has waited for this lift to be felt (from 0
     /// at each `begin_up`).
     lift_wait_ticks: u32,
@@ -353,7 +357,7 @@ impl Planner {
             unreachable: 0,
             clipped_shifts: 0,
             blind_ticks: 0,
-            femur_below_goal_units: [0; NUM_LEGS],
+            femur_short_of_command_units: [0; NUM_LEGS],
             lift_wait_ticks: 0,
             relief: None,
             steering: command::Steering::new(config.stride_m, config.nominal_step_ticks()),
@@ -380,6 +384,19 @@ impl Planner {
         self.steps
     }
 
+    /// Keeps how far each freshly read femur is short of this planner's
+    /// last goal for it (`femur_short_of_command_units`).
+    fn note_femur_readings(&mut self, state: &ServoState) {
+        for leg in LegId::ALL {
+            let j = joint_index(leg, JointKind::Femur);
+            let femur = state.servos[j];
+            if femur.fresh.get() {
+                self.femur_short_of_command_units[leg.index()] = i32::from(femur.present_units)
+                    - i32::from(hexapod_model::ax12::rad_to_units(self.angles[j]));
+            }
+        }
+    }
+
     /// One tick: the stage in force decides the next, then the goals and
     /// the gait state follow from it.
     pub fn tick(
@@ -392,12 +409,7 @@ impl Planner {
         let tick = state.tick;
         self.steering.now_tick = tick;
         self.odometry_tick(state);
-        for leg in LegId::ALL {
-            let femur = state.servos[joint_index(leg, JointKind::Femur)];
-            if femur.fresh.get() {
-                self.femur_below_goal_units[leg.index()] = -femur.error_units();
-            }
-        }
+        self.note_femur_readings(state);
         // Whether the contact detector has a calibration: its own word when
         // it speaks (it may have restarted without one), else whether its
         // calibration message is here.

@@ -2,7 +2,6 @@
 //! height to its stance point plus half a stride (or to its stance point
 //! itself while stepping back to the default stance).
 
-use super::body_shift::SMOOTH_GROUND_M;
 use super::pattern::{self, members};
 use super::{CarriedShift, Pattern, Planner, Stage, Step};
 use hexapod_model::legs::{LegId, NUM_LEGS};
@@ -19,6 +18,17 @@ const LIFT_LAG_UNITS: i32 = 20;
 /// (a femur that never gets there, say held by an obstacle above it,
 /// swings on after them).
 const MAX_LIFT_WAIT_TICKS: u32 = 4;
+
+/// Ground whose recent landings came this far from where the standing
+/// feet expected them (`LandingChooser::surprise_m`) is uneven enough for
+/// the swing forward to wait for its felt lift. Half the multi-leg
+/// patterns' `body_shift::SMOOTH_GROUND_M`: with the bus's pipeline delay, on the
+/// short blocks a front foot met a block's face and the robot slid back
+/// 4 cm and turned 6 deg after landings within 7.3 mm of the plane
+/// (randomised world 2: yaw drift 16.9 deg/m with the 1 cm bar, 4.4 with
+/// this one; worlds 1-6 mean 7.5 -> 4.7 deg/m; flat ground, nominal world,
+/// at 1.95 cm/s either way, its landings within 3 mm).
+const FELT_LIFT_GROUND_M: f64 = 0.005;
 
 impl Planner {
     /// Lifts the swing legs `lift_m` above the feet `from` over `ticks`;
@@ -130,9 +140,9 @@ impl Planner {
     }
 
     /// A sensing gait on ground that has proven uneven (a landing of the
-    /// last ones more than `SMOOTH_GROUND_M` from where the standing feet
+    /// last ones more than `FELT_LIFT_GROUND_M` from where the standing feet
     /// expected it), whose swing femur, as last read, still lags its lift
-    /// by more than `LIFT_LAG_UNITS`: the foot is not up yet (the lift runs
+    /// (the planner's own last goal for it) by more than `LIFT_LAG_UNITS`: the foot is not up yet (the lift runs
     /// at the servos' full speed, and through the bus its goals apply a
     /// tick late), so the swing forward waits for it, at most
     /// `MAX_LIFT_WAIT_TICKS`. Swung forward on the commanded lift alone, a
@@ -142,8 +152,9 @@ impl Planner {
     fn lift_not_felt(&self) -> bool {
         self.senses()
             && self.lift_wait_ticks < MAX_LIFT_WAIT_TICKS
-            && self.chooser.surprise_m() >= SMOOTH_GROUND_M
-            && members(&self.swing).any(|l| self.femur_below_goal_units[l.index()] > LIFT_LAG_UNITS)
+            && self.chooser.surprise_m() >= FELT_LIFT_GROUND_M
+            && members(&self.swing)
+                .any(|l| self.femur_short_of_command_units[l.index()] > LIFT_LAG_UNITS)
     }
 
     /// Moves the lifted legs to their aims over `ticks`, keeping their
@@ -257,7 +268,7 @@ mod tests {
         swinging(&mut p, &[LegId::RF]);
         let from = p.feet;
         let i = LegId::RF.index();
-        p.femur_below_goal_units[i] = LIFT_LAG_UNITS + 20;
+        p.femur_short_of_command_units[i] = LIFT_LAG_UNITS + 20;
         // On ground that has proven smooth it swings on at once.
         let step = p.up(0, &from, 3, 2, None);
         assert!(
@@ -265,11 +276,24 @@ mod tests {
             "{:?}",
             step.next
         );
-        // A landing 2 cm off the expected ground: uneven, so it waits.
+        // Landings 3 mm off the expected ground (flat ground's spread):
+        // smooth still.
         let mut p = planner();
         swinging(&mut p, &[LegId::RF]);
-        p.femur_below_goal_units[i] = LIFT_LAG_UNITS + 20;
-        p.chooser.observe_landing(0.02);
+        p.femur_short_of_command_units[i] = LIFT_LAG_UNITS + 20;
+        p.chooser.observe_landing(0.003);
+        let step = p.up(0, &from, 3, 2, None);
+        assert!(
+            matches!(step.next, Stage::Forward { .. }),
+            "{:?}",
+            step.next
+        );
+        // A landing 7 mm off it (the blocks' world that slid): uneven, so
+        // it waits.
+        let mut p = planner();
+        swinging(&mut p, &[LegId::RF]);
+        p.femur_short_of_command_units[i] = LIFT_LAG_UNITS + 20;
+        p.chooser.observe_landing(0.007);
         let step = p.up(0, &from, 3, 2, None);
         assert!(
             matches!(step.next, Stage::Up { done: 3, .. }),
@@ -280,7 +304,7 @@ mod tests {
         let top = from[i] + Vector3::new(0.0, 0.0, p.config.lift_m);
         assert!((p.feet[i] - top).norm() < 1e-9);
         // Felt within the tolerance: forward.
-        p.femur_below_goal_units[i] = LIFT_LAG_UNITS;
+        p.femur_short_of_command_units[i] = LIFT_LAG_UNITS;
         let step = p.up(0, &from, 3, 3, None);
         assert!(
             matches!(step.next, Stage::Forward { .. }),
@@ -290,12 +314,35 @@ mod tests {
     }
 
     #[test]
+    fn a_femur_is_judged_against_the_planners_last_goal_not_the_goal_in_force() {
+        // Through a delayed pipeline the state shows a goal a tick older
+        // than the planner's last; a femur that has caught up with that
+        // one is still short of the lift.
+        use hexapod_model::kinematics::JointKind;
+        use hexapod_model::legs::joint_index;
+        let mut p = planner();
+        let j = joint_index(LegId::RF, JointKind::Femur);
+        let older = p.angles[j];
+        p.angles[j] = older + hexapod_model::ax12::units_to_rad(512 + 30)
+            - hexapod_model::ax12::units_to_rad(512);
+        let state = crate::planner::test_support::state_with(
+            5,
+            &std::array::from_fn(|k| if k == j { older } else { p.angles[k] }),
+        );
+        // present == goal in force: no error as the state shows it.
+        assert_eq!(state.servos[j].error_units(), 0);
+        p.note_femur_readings(&state);
+        assert_eq!(p.femur_short_of_command_units[LegId::RF.index()], -30);
+        assert_eq!(p.femur_short_of_command_units[LegId::LF.index()], 0);
+    }
+
+    #[test]
     fn a_lift_never_felt_swings_on_after_the_longest_wait() {
         let mut p = planner();
         swinging(&mut p, &[LegId::LM]);
         let from = p.feet;
         p.chooser.observe_landing(-0.02);
-        p.femur_below_goal_units[LegId::LM.index()] = 60;
+        p.femur_short_of_command_units[LegId::LM.index()] = 60;
         let mut done = 2;
         for _ in 0..MAX_LIFT_WAIT_TICKS {
             let step = p.up(0, &from, 3, done, None);
@@ -316,7 +363,7 @@ mod tests {
         swinging(&mut p, &[LegId::LF]);
         let from = p.feet;
         p.chooser.observe_landing(0.02);
-        p.femur_below_goal_units[LegId::LF.index()] = 60;
+        p.femur_short_of_command_units[LegId::LF.index()] = 60;
         let step = p.up(0, &from, 3, 2, None);
         assert!(
             matches!(step.next, Stage::Forward { .. }),
