@@ -1,6 +1,8 @@
 //! A teleop run driven from a script: the whole system in lockstep on flat
 //! ground, `hexapod-teleop` fed script lines on stdin; the truth shows the
-//! robot walked sideways as commanded, stopped, sat down and stood up.
+//! robot walked sideways as commanded, stopped, sat down and stood up. And
+//! one driven by a gamepad: joystick events (the kernel's joydev format)
+//! written into a FIFO that `hexapod-teleop --gamepad` reads as its device.
 
 mod common;
 
@@ -126,4 +128,142 @@ fn a_scripted_teleop_walks_sideways_stops_sits_and_stands() {
     say("quit");
     drop(stdin);
     assert_eq!(teleop.wait_exit(Duration::from_secs(10)), Some(0));
+}
+
+/// One `struct js_event` (linux/joystick.h): time ms, value, type, number.
+fn js_event(time_ms: u32, value: i16, kind: u8, number: u8) -> [u8; 8] {
+    let mut bytes = [0u8; 8];
+    bytes[..4].copy_from_slice(&time_ms.to_le_bytes());
+    bytes[4..6].copy_from_slice(&value.to_le_bytes());
+    bytes[6] = kind;
+    bytes[7] = number;
+    bytes
+}
+
+const JS_BUTTON: u8 = 0x01;
+const JS_AXIS: u8 = 0x02;
+const JS_INIT: u8 = 0x80;
+
+/// The gait's walk status once `done` holds, within `timeout` of wall time.
+fn status_when(
+    statuses: &hexapod_ipc::node::Input<hexapod_ipc::messages::WalkStatus>,
+    timeout: Duration,
+    done: impl Fn(&hexapod_ipc::messages::WalkStatus) -> bool,
+) -> hexapod_ipc::messages::WalkStatus {
+    let deadline = Instant::now() + timeout;
+    let mut last = None;
+    while Instant::now() < deadline {
+        while let Some(s) = statuses.next().expect("walk status") {
+            if done(&s) {
+                return s;
+            }
+            last = Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("no such walk status within {timeout:?}; last {last:?}");
+}
+
+#[test]
+fn a_gamepad_walks_the_robot_left_and_its_release_stops_it() {
+    use hexapod_ipc::messages::GaitMode;
+    use hexapod_ipc::topics::WALK_STATUS;
+    let namespace = common::unique_namespace("gamepad");
+    let log_dir = std::env::temp_dir().join(format!("hexapod-{namespace}"));
+    std::fs::create_dir_all(&log_dir).unwrap();
+    let _system = common::start_system(
+        "sim",
+        &[
+            ("scenario", "flat"),
+            ("clock", "lockstep"),
+            ("gait", "adaptive"),
+        ],
+        &namespace,
+        &log_dir,
+    );
+    let ipc = Ipc::open("gamepad-test", ServiceNames::new(&namespace).unwrap()).unwrap();
+    let truths = ipc.input(&SIM_TRUTH).unwrap();
+    let statuses = ipc.input(&WALK_STATUS).unwrap();
+    let fifo = log_dir.join("js0");
+    let made = Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .expect("mkfifo runs");
+    assert!(made.success(), "mkfifo {}", fifo.display());
+    let child = Command::new(common::binary("hexapod-teleop"))
+        .env("HEXAPOD_NS", &namespace)
+        .args([
+            "--gamepad",
+            fifo.to_str().unwrap(),
+            "--pad-speed-m-s",
+            "0.005",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("hexapod-teleop starts");
+    let mut teleop = common::ChildGuard {
+        child,
+        name: "hexapod-teleop".into(),
+    };
+    let mut lines = BufReader::new(teleop.child.stdout.take().unwrap()).lines();
+    // Opening blocks until the teleop has opened its end.
+    let mut pad = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&fifo)
+        .expect("the FIFO");
+    // As the driver reports a pad at open: sticks centred, buttons up.
+    for number in 0..4 {
+        pad.write_all(&js_event(0, 0, JS_AXIS | JS_INIT, number))
+            .unwrap();
+    }
+    for number in 0..3 {
+        pad.write_all(&js_event(0, 0, JS_BUTTON | JS_INIT, number))
+            .unwrap();
+    }
+    status_when(&statuses, Duration::from_secs(60), |s| {
+        s.mode() == Ok(GaitMode::Walking)
+    });
+    let before = latest_truth(&truths);
+
+    // Left stick fully left: 0.5 cm/s to the left.
+    pad.write_all(&js_event(100, -32767, JS_AXIS, 0)).unwrap();
+    // After its banner, the command it sent.
+    let sent = lines
+        .find_map(|l| l.ok().filter(|l| l.starts_with("sent ")))
+        .expect("a sent line");
+    let command: serde_json::Value = serde_json::from_str(&sent["sent ".len()..]).unwrap();
+    assert!(
+        (command["vy_m_s"].as_f64().unwrap() - 0.005).abs() < 1e-6
+            && command["vx_m_s"].as_f64().unwrap() == 0.0,
+        "{sent}"
+    );
+    let status = status_when(&statuses, Duration::from_secs(60), |s| {
+        (s.commanded_vy_m_s - 0.005).abs() < 1e-4
+    });
+    assert!(status.commanded_vx_m_s.abs() < 1e-6, "{status:?}");
+    // 600 ticks (20 s of simulated time) on.
+    status_when(&statuses, Duration::from_secs(120), |s| {
+        s.tick >= status.tick + 600
+    });
+    let walked = latest_truth(&truths);
+    let dy = walked.body_position_m[1] - before.body_position_m[1];
+    let dx = walked.body_position_m[0] - before.body_position_m[0];
+    assert!(dy > 0.04 && dx.abs() < 0.03, "dx {dx} dy {dy}");
+
+    // Let go (back to 5 % off centre, inside the dead zone): it stops.
+    pad.write_all(&js_event(200, -1600, JS_AXIS, 0)).unwrap();
+    status_when(&statuses, Duration::from_secs(60), |s| {
+        s.mode() == Ok(GaitMode::Standing)
+    });
+    // Button 2 pressed and released: it sits.
+    pad.write_all(&js_event(300, 1, JS_BUTTON, 2)).unwrap();
+    pad.write_all(&js_event(350, 0, JS_BUTTON, 2)).unwrap();
+    status_when(&statuses, Duration::from_secs(60), |s| {
+        s.mode() == Ok(GaitMode::Sitting)
+    });
+    // The pad unplugged: the teleop says so and exits non-zero.
+    drop(pad);
+    assert_eq!(teleop.wait_exit(Duration::from_secs(10)), Some(2));
 }

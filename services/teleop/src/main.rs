@@ -4,8 +4,10 @@
 //! gait's walk status are shown. Without a terminal on stdin (or with
 //! `--script`) it reads script lines instead (see `drive::parse_line`) and
 //! prints the gait's walk status as JSON lines: that is how tests drive it.
+//! With `--gamepad /dev/input/jsN` a gamepad drives it (see `gamepad`).
 
 mod drive;
+mod gamepad;
 
 use clap::Parser;
 use crossterm::event::{self, Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
@@ -35,6 +37,21 @@ struct Args {
     /// Longest wait of a script's `until` or `ticks`, seconds of wall time.
     #[arg(long, default_value_t = 300.0)]
     timeout_s: f64,
+    /// Drive from a gamepad: its Linux joystick device (e.g. /dev/input/js0).
+    #[arg(long, value_name = "DEVICE")]
+    gamepad: Option<std::path::PathBuf>,
+    /// Gamepad axes for forward, left and turn (joydev numbers).
+    #[arg(long, value_delimiter = ',', default_value = "1,0,3")]
+    pad_axes: Vec<u8>,
+    /// Gamepad buttons for stop, sit and stand (joydev numbers).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,0")]
+    pad_buttons: Vec<u8>,
+    /// Speed at full stick deflection, m/s.
+    #[arg(long, default_value_t = gamepad::PadLimits::default().speed_m_s)]
+    pad_speed_m_s: f64,
+    /// Turn rate at full stick deflection, rad/s.
+    #[arg(long, default_value_t = gamepad::PadLimits::default().yaw_rate_rad_s)]
+    pad_yaw_rate_rad_s: f64,
 }
 
 /// The command is sent again this often, so a restarted gait gets it.
@@ -49,6 +66,8 @@ fn run(args: &Args) -> Result<(), BoxError> {
         ("--speed-step-m-s", args.speed_step_m_s),
         ("--turn-step-rad-s", args.turn_step_rad_s),
         ("--timeout-s", args.timeout_s),
+        ("--pad-speed-m-s", args.pad_speed_m_s),
+        ("--pad-yaw-rate-rad-s", args.pad_yaw_rate_rad_s),
     ] {
         if !(value.is_finite() && value > 0.0) {
             return Err(format!("{name} must be a finite number > 0, got {value}").into());
@@ -63,7 +82,17 @@ fn run(args: &Args) -> Result<(), BoxError> {
         speed_m_s: args.speed_step_m_s,
         yaw_rate_rad_s: args.turn_step_rad_s,
     });
-    if args.script || !std::io::stdin().is_terminal() {
+    if let Some(device) = &args.gamepad {
+        let pad = gamepad::Gamepad::new(
+            gamepad::PadLayout::from_lists(&args.pad_axes, &args.pad_buttons)?,
+            gamepad::PadLimits {
+                speed_m_s: args.pad_speed_m_s,
+                yaw_rate_rad_s: args.pad_yaw_rate_rad_s,
+                ..gamepad::PadLimits::default()
+            },
+        );
+        drive_by_gamepad(&ports, drive, pad, device)
+    } else if args.script || !std::io::stdin().is_terminal() {
         script(&ports, drive, Duration::from_secs_f64(args.timeout_s))
     } else {
         interactive(&ports, drive)
@@ -158,6 +187,100 @@ fn wait(
         }
         ports.status.wait(Duration::from_millis(100))?;
     }
+}
+
+/// Reads the gamepad's events on a thread of its own (a read blocks until
+/// the pad changes) and hands them over.
+fn pad_events(
+    device: &std::path::Path,
+) -> Result<std::sync::mpsc::Receiver<Result<gamepad::PadEvent, String>>, BoxError> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(device).map_err(|e| {
+        format!(
+            "cannot open gamepad {}: {e} (a Linux joystick device, e.g. /dev/input/js0; is the pad plugged in, and may this user read it?)",
+            device.display()
+        )
+    })?;
+    let (tx, rx) = std::sync::mpsc::channel();
+    let name = device.display().to_string();
+    std::thread::spawn(move || {
+        let mut bytes = [0u8; gamepad::EVENT_BYTES];
+        loop {
+            let event = match file.read_exact(&mut bytes) {
+                Ok(()) => gamepad::parse_event(&bytes).map_err(|e| format!("gamepad {name}: {e}")),
+                Err(e) => Err(format!("gamepad {name}: disconnected ({e})")),
+            };
+            let end = event.is_err();
+            if tx.send(event).is_err() || end {
+                return;
+            }
+        }
+    });
+    Ok(rx)
+}
+
+/// Sticks and buttons to walk commands: a button acts at once, the sticks
+/// are sampled every 100 ms and sent when they ask for something new. The
+/// robot is stopped when the pad goes away or on Ctrl-C / SIGTERM. Prints
+/// `sent {command}` for each command, as the script mode does.
+fn drive_by_gamepad(
+    ports: &Ports,
+    mut drive: Drive,
+    mut pad: gamepad::Gamepad,
+    device: &std::path::Path,
+) -> Result<(), BoxError> {
+    use std::sync::atomic::Ordering;
+    use std::sync::mpsc::RecvTimeoutError;
+    let events = pad_events(device)?;
+    let shutdown = hexapod_ipc::node::shutdown_flag()?;
+    println!(
+        "hexapod-teleop: gamepad {}: left stick walks, right stick turns, buttons stop / sit / stand (namespace {})",
+        device.display(),
+        ServiceNames::from_env()?.namespace()
+    );
+    let mut out = std::io::stdout();
+    let mut act = |drive: &mut Drive, action: Action| -> Result<(), BoxError> {
+        drive.apply(action);
+        ports.send(drive)?;
+        writeln!(out, "sent {}", serde_json::to_string(&drive.command()?)?)?;
+        out.flush()?;
+        Ok(())
+    };
+    let mut sticks = pad.stick_action();
+    let mut sent = Instant::now();
+    let ended = loop {
+        if shutdown.load(Ordering::Relaxed) {
+            break Ok(());
+        }
+        match events.recv_timeout(Duration::from_millis(100)) {
+            Ok(Ok(event)) => {
+                if let Some(action) = pad.event(&event) {
+                    act(&mut drive, action)?;
+                    sent = Instant::now();
+                }
+            }
+            Ok(Err(e)) => break Err(e),
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break Err("gamepad reader ended".into()),
+        }
+        let now = pad.stick_action();
+        if now != sticks {
+            sticks = now;
+            // A stick let go stops the walk; it does not undo a sit.
+            if now != Action::Stop || drive.mode == hexapod_ipc::messages::WalkMode::Walk {
+                act(&mut drive, now)?;
+                sent = Instant::now();
+            }
+        }
+        if sent.elapsed() > RESEND && drive.seq > 0 {
+            ports.send(&drive)?;
+            sent = Instant::now();
+        }
+    };
+    if drive.mode == hexapod_ipc::messages::WalkMode::Walk {
+        act(&mut drive, Action::Stop)?;
+    }
+    ended.map_err(Into::into)
 }
 
 /// Leaves raw mode however the loop ends.
