@@ -35,12 +35,15 @@ fn latest_truth(truths: &hexapod_ipc::node::Input<SimTruth>) -> SimTruth {
     last.expect("a truth")
 }
 
-#[test]
-fn a_scripted_teleop_walks_sideways_stops_sits_and_stands() {
-    let namespace = common::unique_namespace("teleop");
+/// The whole system in lockstep on flat ground in a namespace of its own:
+/// the namespace, its log directory, the system and a node in it.
+fn flat_lockstep_system(
+    tag: &str,
+) -> (String, std::path::PathBuf, hexapod_launch::Supervisor, Ipc) {
+    let namespace = common::unique_namespace(tag);
     let log_dir = std::env::temp_dir().join(format!("hexapod-{namespace}"));
     std::fs::create_dir_all(&log_dir).unwrap();
-    let _system = common::start_system(
+    let system = common::start_system(
         "sim",
         &[
             ("scenario", "flat"),
@@ -50,7 +53,17 @@ fn a_scripted_teleop_walks_sideways_stops_sits_and_stands() {
         &namespace,
         &log_dir,
     );
-    let ipc = Ipc::open("teleop-test", ServiceNames::new(&namespace).unwrap()).unwrap();
+    let ipc = Ipc::open(
+        &format!("{tag}-test"),
+        ServiceNames::new(&namespace).unwrap(),
+    )
+    .unwrap();
+    (namespace, log_dir, system, ipc)
+}
+
+#[test]
+fn a_scripted_teleop_walks_sideways_stops_sits_and_stands() {
+    let (namespace, _log_dir, _system, ipc) = flat_lockstep_system("teleop");
     let truths = ipc.input(&SIM_TRUTH).unwrap();
     let child = Command::new(common::binary("hexapod-teleop"))
         .env("HEXAPOD_NS", &namespace)
@@ -168,20 +181,7 @@ fn status_when(
 fn a_gamepad_walks_the_robot_left_and_its_release_stops_it() {
     use hexapod_ipc::messages::GaitMode;
     use hexapod_ipc::topics::WALK_STATUS;
-    let namespace = common::unique_namespace("gamepad");
-    let log_dir = std::env::temp_dir().join(format!("hexapod-{namespace}"));
-    std::fs::create_dir_all(&log_dir).unwrap();
-    let _system = common::start_system(
-        "sim",
-        &[
-            ("scenario", "flat"),
-            ("clock", "lockstep"),
-            ("gait", "adaptive"),
-        ],
-        &namespace,
-        &log_dir,
-    );
-    let ipc = Ipc::open("gamepad-test", ServiceNames::new(&namespace).unwrap()).unwrap();
+    let (namespace, log_dir, _system, ipc) = flat_lockstep_system("gamepad");
     let truths = ipc.input(&SIM_TRUTH).unwrap();
     let statuses = ipc.input(&WALK_STATUS).unwrap();
     let fifo = log_dir.join("js0");

@@ -264,42 +264,30 @@ mod tests {
         // Measured (short blocks, the pipeline delay on): the femur read
         // 30-40 units short of its lift when the swing went forward, and
         // the foot met the face of the block ahead.
-        let mut p = planner();
-        swinging(&mut p, &[LegId::RF]);
-        let from = p.feet;
         let i = LegId::RF.index();
-        p.femur_short_of_command_units[i] = LIFT_LAG_UNITS + 20;
-        // On ground that has proven smooth it swings on at once.
-        let step = p.up(0, &from, 3, 2, None);
-        assert!(
-            matches!(step.next, Stage::Forward { .. }),
-            "{:?}",
-            step.next
-        );
-        // Landings 3 mm off the expected ground (flat ground's spread):
-        // smooth still.
-        let mut p = planner();
-        swinging(&mut p, &[LegId::RF]);
-        p.femur_short_of_command_units[i] = LIFT_LAG_UNITS + 20;
-        p.chooser.observe_landing(0.003);
-        let step = p.up(0, &from, 3, 2, None);
-        assert!(
-            matches!(step.next, Stage::Forward { .. }),
-            "{:?}",
-            step.next
-        );
+        // RF at the end of its lift, its femur short of it, after a
+        // landing `surprise_m` off the expected ground (if any).
+        let lifted_after = |surprise_m: Option<f64>| {
+            let mut p = planner();
+            swinging(&mut p, &[LegId::RF]);
+            let from = p.feet;
+            p.femur_short_of_command_units[i] = LIFT_LAG_UNITS + 20;
+            if let Some(m) = surprise_m {
+                p.chooser.observe_landing(m);
+            }
+            let step = p.up(0, &from, 3, 2, None);
+            (p, from, step.next)
+        };
+        // On ground that has proven smooth it swings on at once; so it
+        // does after landings 3 mm off (flat ground's spread).
+        for surprise in [None, Some(0.003)] {
+            let (_, _, next) = lifted_after(surprise);
+            assert!(matches!(next, Stage::Forward { .. }), "{next:?}");
+        }
         // A landing 7 mm off it (the blocks' world that slid): uneven, so
         // it waits.
-        let mut p = planner();
-        swinging(&mut p, &[LegId::RF]);
-        p.femur_short_of_command_units[i] = LIFT_LAG_UNITS + 20;
-        p.chooser.observe_landing(0.007);
-        let step = p.up(0, &from, 3, 2, None);
-        assert!(
-            matches!(step.next, Stage::Up { done: 3, .. }),
-            "{:?}",
-            step.next
-        );
+        let (mut p, from, next) = lifted_after(Some(0.007));
+        assert!(matches!(next, Stage::Up { done: 3, .. }), "{next:?}");
         // Held at the top of the lift meanwhile.
         let top = from[i] + Vector3::new(0.0, 0.0, p.config.lift_m);
         assert!((p.feet[i] - top).norm() < 1e-9);
