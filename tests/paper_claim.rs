@@ -5,7 +5,8 @@
 //! truth; the courses are the built-in ones (shared/data/scenarios, made by
 //! scripts/gen-scenarios.py) cut short and moved closer to the start, so
 //! that the robot still stands up on flat ground (its front feet stand at
-//! x = 0.23 m) and the whole file takes about 80 s of wall time.
+//! x = 0.23 m) and the whole file takes about 90 s of wall time on 2 cores (160 s one
+//! test at a time).
 //!
 //! Neither gait is tuned here: both run with their defaults. The numbers in
 //! the comments are those measured when the tests were written.
@@ -146,11 +147,11 @@ fn assert_adaptive_crossed(report: &Value, truth: &Truth) {
 
 #[test]
 fn incline_the_adaptive_gait_climbs_it_the_regular_gait_stalls_on_the_ramp() {
-    // Measured: adaptive crosses 0.90 m at 85 s of 110, five feet down
-    // always, peak femur torque 0.30 of stall. Regular stalls at x = 0.63 m
-    // (the ramp's top is at 0.71 m) until the time limit, with fewer than
-    // five feet down in 52 % of the ticks (three at worst) and peak femur
-    // torque 0.59.
+    // Measured (2863ead, the pipeline delay on): adaptive crosses 0.90 m
+    // at 78 s of 110, five feet down always, peak femur torque 0.43 of
+    // stall. Regular stalls at x = 0.63 m (the ramp's top is at 0.71 m)
+    // until the time limit, with fewer than five feet down in 41 % of the
+    // ticks (three at worst) and peak femur torque 0.72.
     let (adaptive, adaptive_truth) = trial(INCLINE, "adaptive");
     assert_adaptive_crossed(&adaptive, &adaptive_truth);
     let (regular, regular_truth) = trial(INCLINE, "regular");
@@ -165,8 +166,8 @@ fn incline_the_adaptive_gait_climbs_it_the_regular_gait_stalls_on_the_ramp() {
 
 #[test]
 fn stairs_the_adaptive_gait_climbs_them_the_regular_gait_stops_at_the_first_step() {
-    // Measured: adaptive crosses 0.65 m at 60 s of 80, five feet down
-    // always. Regular stops at x = 0.24 m, its body short of the first
+    // Measured (2863ead): adaptive crosses 0.65 m at 42 s of 80, five
+    // feet down always. Regular stops at x = 0.24 m, its body short of the first
     // riser (x = 0.30 m), and stays there until the time limit.
     let (adaptive, adaptive_truth) = trial(STAIRS, "adaptive");
     assert_adaptive_crossed(&adaptive, &adaptive_truth);
@@ -191,11 +192,11 @@ fn blocks_both_gaits_cross_but_the_regular_gait_tilts_more_on_fewer_feet_under_m
     // The regular gait crosses these blocks too, honestly (as it crosses
     // the whole built-in course): blocks at most 4 cm high are within the
     // give of its stance. What is worse is measured, world by world and
-    // on the mean over the worlds. Measured (a609b62 with the bus's
-    // pipeline delay, seeds 1-6 besides): adaptive five feet down always,
-    // tilt 4.5-6.2 deg, mean peak femur torque 0.37-0.45 N m. Regular
-    // below five feet in 1.2-7.1 % of the ticks (three or four at worst),
-    // tilt 7.6-8.8 deg, mean peak torque 0.44-0.61 N m.
+    // on the mean over the worlds. Measured (2863ead, the bus's pipeline
+    // delay on): adaptive five feet down always, tilt 4.5-5.7 deg (mean
+    // 4.87), mean peak femur torque 0.365-0.421 N m (mean 0.393). Regular
+    // below five feet in 1.3-7.1 % of the ticks (three or four at worst),
+    // tilt 7.6-8.8 deg (mean 8.09), 0.440-0.554 N m (mean 0.496).
     let course = blocks();
     let run = |gait: &str| -> Vec<(Value, Truth)> {
         BLOCK_WORLDS
