@@ -1,9 +1,9 @@
 //! Leg odometry and heading hold.
 //!
 //! Once per step, when the swing leg starts down, the stance feet are taken
-//! by forward kinematics of each joint's goal plus its offset: present
-//! minus goal at the joint's last read taken with its goal settled
-//! (`SETTLE_TICKS` after the goal last changed). A read during a body
+//! by forward kinematics of each joint's goal in force plus its offset:
+//! present minus goal in force at the joint's last read taken with its goal
+//! settled (`SETTLE_TICKS` after the goal in force last changed). A read during a body
 //! shift (which the paced pentapod overlaps with the next lift) is not
 //! one: it shows a posture the joint is leaving. A joint not read since
 //! keeps its offset, so a foot is seen the same way in both snapshots of
@@ -35,9 +35,10 @@ const HOLD_GAIN: f64 = 0.5;
 const MAX_CORRECTION_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// Snapshots kept for the achieved velocity: one leg cycle.
 const HISTORY: usize = NUM_LEGS + 1;
-/// Ticks a servo needs after its goal last changed before its present
-/// angle shows where it stands: the goal sent answering tick t moves the
-/// servo during the next tick, and a small move takes about one more.
+/// Ticks a servo needs after its goal in force last changed before its
+/// present angle shows where it stands: the state that first shows a goal
+/// in force was read at most 16 ms into the move, and a small move takes
+/// about one more tick.
 const SETTLE_TICKS: u64 = 2;
 
 /// The stance feet after one body shift.
@@ -116,10 +117,15 @@ impl Planner {
     /// and updates the estimate.
     pub(super) fn odometry_tick(&mut self, state: &ServoState) {
         let odo = &mut self.odometry;
+        let in_force = state.goals_in_force_rad();
         for (j, s) in state.servos.iter().enumerate() {
-            // `angles` holds the goals sent answering the previous tick:
-            // they move the servo from this tick on.
-            let goal = self.angles[j];
+            // The goal the servo is tracking: the one in force, not this
+            // planner's last, which through the bus at 16 ms (and the
+            // direct simulator, lagging as the bus does) applies a tick
+            // later. Timed from the planner's last goal, a read one tick
+            // into a move counted as settled, and the hold steered on that
+            // noise: flat ground 0.77 deg/m with hold against 0.28 without.
+            let goal = in_force[j];
             if odo.goal[j].is_none_or(|(g, _)| g != goal) {
                 odo.goal[j] = Some((goal, state.tick));
             }
@@ -142,7 +148,7 @@ impl Planner {
             (!swing[leg.index()]).then(|| {
                 let angles: [f64; 3] = std::array::from_fn(|k| {
                     let j = leg.index() * 3 + k;
-                    self.angles[j] + self.odometry.offset_rad[j].unwrap_or(0.0)
+                    in_force[j] + self.odometry.offset_rad[j].unwrap_or(0.0)
                 });
                 self.robot.leg_geometry(leg).forward(&angles)
             })
@@ -359,15 +365,18 @@ mod tests {
         settled.tick = 2;
         p.odometry_tick(&settled);
         // The shift turns the RM coxa 2 deg over ticks 3..=5; the reads
-        // lag behind the goal by one tick.
+        // lag behind the goal in force by one tick.
         let step_rad = 2f64.to_radians() / 3.0;
+        let mut goals = before;
         for k in 1..=3u32 {
-            let mut goals = before;
+            goals = before;
             goals[rm_coxa] += step_rad * f64::from(k);
             let mut lagging = before;
             lagging[rm_coxa] += step_rad * f64::from(k - 1);
             p.angles = goals;
-            p.odometry_tick(&state_with(2 + u64::from(k), &lagging));
+            let mut state = state_with(2 + u64::from(k), &goals);
+            state.servos[rm_coxa].present_units = ax12::rad_to_units(lagging[rm_coxa]);
+            p.odometry_tick(&state);
         }
         // Down starts on the tick after the shift's last goal: no settled
         // read of the RM coxa under its new goal.
@@ -375,7 +384,7 @@ mod tests {
             since_tick: 6,
             landed: [false; NUM_LEGS],
         };
-        let mut state = state_with(6, &before);
+        let mut state = state_with(6, &goals);
         for s in &mut state.servos {
             s.fresh = hexapod_ipc::wire::Flag::FALSE;
         }
@@ -391,8 +400,9 @@ mod tests {
                 quantised(before[rm_coxa + 2]),
             ]
         };
-        let offset = ax12::units_to_rad(ax12::rad_to_units(before[rm_coxa]) + 3) - before[rm_coxa];
-        let expected = leg.forward(&rm_angles(p.angles[rm_coxa] + offset));
+        // The shift's last goal in force plus the 3 units it showed before.
+        let offset = ax12::units_to_rad(512 + 3) - ax12::units_to_rad(512);
+        let expected = leg.forward(&rm_angles(quantised(p.angles[rm_coxa]) + offset));
         assert!((rm - expected).norm() < 1e-9, "{rm} vs {expected}");
         // Neither the stale mid-shift read nor the bare goal.
         let mid_shift = leg.forward(&rm_angles(before[rm_coxa] + 2.0 * step_rad));
