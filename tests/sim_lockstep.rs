@@ -1,5 +1,6 @@
 //! The simulator as a separate process, driven through iceoryx2 only: tick
-//! numbering in lockstep, the bus read limit, the bus's pipeline delay, the stand check's figures, standing still without
+//! numbering in lockstep, the bus read limit, the bus's pipeline delay (and its
+//! default from the bus timing), the stand check's figures, standing still without
 //! commands, late joiners, refused NaN goals and a clean shutdown.
 
 mod common;
@@ -196,12 +197,14 @@ fn a_malformed_scenario_is_refused_with_its_key() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-#[test]
-fn with_the_bus_pipeline_delay_each_answer_applies_a_tick_later() {
-    // `--command-lag-ticks 1`: as a bus master at 16 ms does, tick k + 1
-    // applies the answer to state k - 1; the first tick holds the goals.
-    let ns = unique_namespace("lag");
-    let mut sim = lockstep_sim_on_flat(&ns, 1);
+/// Drives a lockstep sim started with `args` for ten ticks and checks that
+/// each state's goals are those of the answer `lag_ticks` before the one
+/// to the state just before it.
+fn answers_apply_with_lag(tag: &str, args: &[&str], lag_ticks: u64) {
+    let ns = unique_namespace(tag);
+    let mut all = vec!["--scenario", "flat", "--clock", "lockstep"];
+    all.extend_from_slice(args);
+    let mut sim = ChildGuard::spawn("hexapod-sim", &all, &ns);
     let ipc = Ipc::open("test-driver", ServiceNames::new(&ns).unwrap()).unwrap();
     let states = ipc.input(&SERVO_STATE).unwrap();
     let commands = ipc.output(&JOINT_COMMAND).unwrap();
@@ -215,25 +218,44 @@ fn with_the_bus_pipeline_delay_each_answer_applies_a_tick_later() {
         goals
     };
     let start_units = state.servos[0].goal_units;
-    commands
-        .send(JointCommand::new(0, turned(0), &[0, 1]))
-        .unwrap();
-    let first = wait_state(&states, 1, Duration::from_secs(5));
-    assert_eq!(first.command_tick, hexapod_ipc::messages::NEVER);
-    assert_eq!(first.servos[0].goal_units, start_units);
-    for k in 1..10u64 {
+    for k in 0..10u64 {
         commands
             .send(JointCommand::new(k, turned(k), &[0, 1]))
             .unwrap();
         let state = wait_state(&states, k + 1, Duration::from_secs(5));
-        assert_eq!(state.command_tick, k - 1, "tick {}", k + 1);
-        assert_eq!(
-            state.servos[0].goal_units,
-            ax12::rad_to_units(f64::from(turned(k - 1)[0])),
-            "tick {}",
-            k + 1
-        );
+        match k.checked_sub(lag_ticks) {
+            // The first ticks under a delay hold the goals.
+            None => {
+                assert_eq!(state.command_tick, hexapod_ipc::messages::NEVER);
+                assert_eq!(state.servos[0].goal_units, start_units);
+            }
+            Some(answered) => {
+                assert_eq!(state.command_tick, answered, "{args:?}, tick {}", k + 1);
+                assert_eq!(
+                    state.servos[0].goal_units,
+                    ax12::rad_to_units(f64::from(turned(answered)[0])),
+                    "{args:?}, tick {}",
+                    k + 1
+                );
+            }
+        }
     }
     sim.signal("INT");
     assert_eq!(sim.wait_exit(Duration::from_secs(10)), Some(0));
+}
+
+#[test]
+fn with_the_bus_pipeline_delay_each_answer_applies_a_tick_later() {
+    // `--command-lag-ticks 1`: as a bus master at 16 ms does, tick k + 1
+    // applies the answer to state k - 1; the first tick holds the goals.
+    answers_apply_with_lag("lag", &["--command-lag-ticks", "1"], 1);
+}
+
+#[test]
+fn by_default_the_delay_is_the_one_the_bus_would_have() {
+    // At the default 16 ms latency two reads fill the tick: the bus's
+    // delay. At 1 ms the 18 reads end in time: none. The direct and the
+    // bus paths see the same lag.
+    answers_apply_with_lag("lag-16ms", &[], 1);
+    answers_apply_with_lag("lag-1ms", &["--latency-timer-ms", "1"], 0);
 }
