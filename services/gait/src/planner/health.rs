@@ -10,7 +10,9 @@
 //! in the body frame (the other legs carry the body), the servo's torque is
 //! turned off for a tick and on again (which rewrites its torque limit and
 //! ends the shutdown), the leg lifts its foot unloaded, then puts it back
-//! down slowly where it was, and the walk goes on where it paused.
+//! down slowly where it was, and the walk goes on where it paused. A leg
+//! that overloads again before its next step is put back higher each time
+//! (`RELIEF_BACKOFF_M`): where it was, it carried more than its servo can.
 
 use super::{Planner, PlannerEvent, Stage, Step};
 use hexapod_dynamixel::protocol::StatusError;
@@ -49,6 +51,13 @@ const RELIEF_LIFT_M: f64 = 0.02;
 const RELIEF_HOLD_TICKS: u32 = 10;
 /// Ticks over which it is put back down (1 s: the load returns slowly).
 const RELIEF_LOWER_TICKS: u32 = 30;
+/// How much higher a leg relieved again before its next step is put back,
+/// per relief after the first, at most `RELIEF_LIFT_M`. Put back where it
+/// was each time, a middle leg next to a foot in a 3 cm trench (untuned
+/// trenches, randomised world 3, with the pipeline delay) overloaded 21
+/// times, 41 ticks apart, the walk paused all the while, until the servo
+/// reached 70 C and the body was lowered onto the ground.
+const RELIEF_BACKOFF_M: f64 = 0.005;
 
 /// An overloaded leg being relieved (the walk's stage waits meanwhile).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,6 +66,8 @@ pub(super) struct Relief {
     pub joint: usize,
     /// Where the foot was when the overload was seen (body frame).
     pub foothold: Vector3<f64>,
+    /// How much higher than `foothold` it is put back.
+    pub back_m: f64,
     /// Ticks since the relief began: the first is the torque-off tick.
     pub done: u32,
 }
@@ -110,9 +121,12 @@ impl Planner {
                 servo_id: self.robot.servo_id(joint),
                 leg,
             });
+            let before = self.reliefs_since_step[leg.index()];
+            self.reliefs_since_step[leg.index()] += 1;
             self.relief = Some(Relief {
                 joint,
                 foothold: self.feet[leg.index()],
+                back_m: (RELIEF_BACKOFF_M * f64::from(before)).min(RELIEF_LIFT_M),
                 done: 0,
             });
         }
@@ -121,12 +135,13 @@ impl Planner {
         };
         let leg = relief.joint / 3;
         let up = relief.foothold + Vector3::new(0.0, 0.0, RELIEF_LIFT_M);
+        let back = relief.foothold + Vector3::new(0.0, 0.0, relief.back_m);
         let lowering = relief.done.saturating_sub(RELIEF_HOLD_TICKS);
         let foot = if lowering == 0 {
             up
         } else {
             let s = f64::from(lowering) / f64::from(RELIEF_LOWER_TICKS);
-            up + (relief.foothold - up) * super::smooth(s)
+            up + (back - up) * super::smooth(s)
         };
         // A foot the leg cannot reach stays where it is.
         if self
@@ -304,6 +319,43 @@ mod tests {
             None,
         );
         assert_ne!(p.stage, stage);
+    }
+
+    #[test]
+    fn a_leg_relieved_again_before_its_next_step_is_put_back_higher() {
+        let (mut p, mut state) = walking();
+        let femur = 4; // LM femur
+        let foothold = p.feet[1];
+        let mut tick = 0;
+        let mut relieve_once = |p: &mut Planner| {
+            state.servos[femur].status_error_bits = StatusError::OVERLOAD;
+            loop {
+                state.tick = tick;
+                p.tick(
+                    &state,
+                    Some(&contact(tick, None)),
+                    Some(&calibration()),
+                    None,
+                );
+                state.servos[femur].status_error_bits = 0;
+                tick += 1;
+                if p.relief.is_none() {
+                    return p.feet[1];
+                }
+            }
+        };
+        // The first time back where it was, then 5 mm higher.
+        assert!((relieve_once(&mut p) - foothold).norm() < 1e-12);
+        let second = relieve_once(&mut p);
+        assert!((second.z - foothold.z - 0.005).abs() < 1e-12, "{second}");
+        // Never higher than the relief's lift.
+        p.reliefs_since_step[1] = 10;
+        let capped = relieve_once(&mut p);
+        assert!((capped.z - second.z - 0.02).abs() < 1e-12, "{capped}");
+        // A step of that leg starts the count again.
+        p.reliefs_since_step[1] = 0;
+        let after_step = relieve_once(&mut p);
+        assert!((after_step.z - capped.z).abs() < 1e-12, "{after_step}");
     }
 
     #[test]

@@ -167,6 +167,7 @@ impl Planner {
     ) {
         let foot = self.feet[leg.index()];
         landed[leg.index()] = true;
+        self.reliefs_since_step[leg.index()] = 0;
         if let Some(z) = expected_z {
             self.chooser.observe_landing(foot.z - z);
         }

@@ -326,6 +326,9 @@ pub struct Planner {
     lift_wait_ticks: u32,
     /// An overloaded leg being relieved (see `health`).
     relief: Option<health::Relief>,
+    /// Overload reliefs of each leg since its foot last landed (see
+    /// `health`: each one puts the foot back higher).
+    reliefs_since_step: [u32; NUM_LEGS],
     /// Walk commands and the cycle motion in force (see `command`).
     pub steering: command::Steering,
     /// Leg odometry and heading hold (see `heading`).
@@ -360,6 +363,7 @@ impl Planner {
             femur_short_of_command_units: [0; NUM_LEGS],
             lift_wait_ticks: 0,
             relief: None,
+            reliefs_since_step: [0; NUM_LEGS],
             steering: command::Steering::new(config.stride_m, config.nominal_step_ticks()),
             odometry: heading::Odometry::new(false),
         }
