@@ -190,23 +190,16 @@ fn a_gamepad_walks_the_robot_left_and_its_release_stops_it() {
         .status()
         .expect("mkfifo runs");
     assert!(made.success(), "mkfifo {}", fifo.display());
-    let child = Command::new(common::binary("hexapod-teleop"))
-        .env("HEXAPOD_NS", &namespace)
-        .args([
+    let mut teleop = common::ChildGuard::spawn(
+        "hexapod-teleop",
+        &[
             "--gamepad",
             fifo.to_str().unwrap(),
             "--pad-speed-m-s",
             "0.005",
-        ])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("hexapod-teleop starts");
-    let mut teleop = common::ChildGuard {
-        child,
-        name: "hexapod-teleop".into(),
-    };
+        ],
+        &namespace,
+    );
     let mut lines = BufReader::new(teleop.child.stdout.take().unwrap()).lines();
     // Opening blocks until the teleop has opened its end.
     let mut pad = std::fs::OpenOptions::new()

@@ -109,6 +109,16 @@ impl Ports {
         self.commands.send(drive.command()?)?;
         Ok(())
     }
+
+    /// Sends the command again once `RESEND` has passed since `sent`, so a
+    /// restarted gait gets it (nothing before the first command).
+    fn resend_if_due(&self, drive: &Drive, sent: &mut Instant) -> Result<(), BoxError> {
+        if sent.elapsed() > RESEND && drive.seq > 0 {
+            self.send(drive)?;
+            *sent = Instant::now();
+        }
+        Ok(())
+    }
 }
 
 fn status_json(status: &WalkStatus) -> String {
@@ -181,10 +191,7 @@ fn wait(
             let seen = latest.map_or("no walk status yet".to_string(), |s| status_json(&s));
             return Err(format!("not reached within {timeout:?}; last: {seen}").into());
         }
-        if sent.elapsed() > RESEND && drive.seq > 0 {
-            ports.send(drive)?;
-            sent = Instant::now();
-        }
+        ports.resend_if_due(drive, &mut sent)?;
         ports.status.wait(Duration::from_millis(100))?;
     }
 }
@@ -219,8 +226,9 @@ fn pad_events(
     Ok(rx)
 }
 
-/// Sticks and buttons to walk commands: a button acts at once, the sticks
-/// are sampled every 100 ms and sent when they ask for something new. The
+/// Sticks and buttons to walk commands: a button acts at once; the sticks
+/// are looked at after each event (or 100 ms without one) and sent when
+/// they ask for something new. The
 /// robot is stopped when the pad goes away or on Ctrl-C / SIGTERM. Prints
 /// `sent {command}` for each command, as the script mode does.
 fn drive_by_gamepad(
@@ -272,10 +280,7 @@ fn drive_by_gamepad(
                 sent = Instant::now();
             }
         }
-        if sent.elapsed() > RESEND && drive.seq > 0 {
-            ports.send(&drive)?;
-            sent = Instant::now();
-        }
+        ports.resend_if_due(&drive, &mut sent)?;
     };
     if drive.mode == hexapod_ipc::messages::WalkMode::Walk {
         act(&mut drive, Action::Stop)?;
@@ -333,10 +338,7 @@ fn interactive(ports: &Ports, mut drive: Drive) -> Result<(), BoxError> {
             ports.send(&drive)?;
             sent = Instant::now();
         }
-        if sent.elapsed() > RESEND && drive.seq > 0 {
-            ports.send(&drive)?;
-            sent = Instant::now();
-        }
+        ports.resend_if_due(&drive, &mut sent)?;
         if let Some(s) = ports.status.latest()? {
             latest = Some(s);
         }

@@ -401,7 +401,7 @@ mod tests {
             ]
         };
         // The shift's last goal in force plus the 3 units it showed before.
-        let offset = ax12::units_to_rad(512 + 3) - ax12::units_to_rad(512);
+        let offset = 3.0 * ax12::RAD_PER_UNIT;
         let expected = leg.forward(&rm_angles(quantised(p.angles[rm_coxa]) + offset));
         assert!((rm - expected).norm() < 1e-9, "{rm} vs {expected}");
         // Neither the stale mid-shift read nor the bare goal.

@@ -222,6 +222,11 @@ mod tests {
         Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive))
     }
 
+    /// The swing goes on forward next.
+    fn swings_forward(next: &Stage) {
+        assert!(matches!(next, Stage::Forward { .. }), "{next:?}");
+    }
+
     fn swinging(p: &mut Planner, legs: &[LegId]) {
         p.swing = pattern::set_of(legs);
     }
@@ -282,7 +287,7 @@ mod tests {
         // does after landings 3 mm off (flat ground's spread).
         for surprise in [None, Some(0.003)] {
             let (_, _, next) = lifted_after(surprise);
-            assert!(matches!(next, Stage::Forward { .. }), "{next:?}");
+            swings_forward(&next);
         }
         // A landing 7 mm off it (the blocks' world that slid): uneven, so
         // it waits.
@@ -294,11 +299,7 @@ mod tests {
         // Felt within the tolerance: forward.
         p.femur_short_of_command_units[i] = LIFT_LAG_UNITS;
         let step = p.up(0, &from, 3, 3, None);
-        assert!(
-            matches!(step.next, Stage::Forward { .. }),
-            "{:?}",
-            step.next
-        );
+        swings_forward(&step.next);
     }
 
     #[test]
@@ -311,8 +312,7 @@ mod tests {
         let mut p = planner();
         let j = joint_index(LegId::RF, JointKind::Femur);
         let older = p.angles[j];
-        p.angles[j] = older + hexapod_model::ax12::units_to_rad(512 + 30)
-            - hexapod_model::ax12::units_to_rad(512);
+        p.angles[j] = older + 30.0 * hexapod_model::ax12::RAD_PER_UNIT;
         let state = crate::planner::test_support::state_with(
             5,
             &std::array::from_fn(|k| if k == j { older } else { p.angles[k] }),
@@ -338,11 +338,7 @@ mod tests {
             done += 1;
         }
         let step = p.up(0, &from, 3, done, None);
-        assert!(
-            matches!(step.next, Stage::Forward { .. }),
-            "{:?}",
-            step.next
-        );
+        swings_forward(&step.next);
     }
 
     #[test]
@@ -353,11 +349,7 @@ mod tests {
         p.chooser.observe_landing(0.02);
         p.femur_short_of_command_units[LegId::LF.index()] = 60;
         let step = p.up(0, &from, 3, 2, None);
-        assert!(
-            matches!(step.next, Stage::Forward { .. }),
-            "{:?}",
-            step.next
-        );
+        swings_forward(&step.next);
     }
 
     #[test]
