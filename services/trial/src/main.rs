@@ -125,7 +125,8 @@ pub(crate) struct BusArgs {
     pub(crate) latency_timer_ms: Option<f64>,
     /// The servo side's pipeline delay, 0 or 1 tick (`hexapod-sim` and
     /// `hexapod-bus --command-lag-ticks`). Default: through the bus what
-    /// its timing implies (1 at 16 ms, 0 at 1 ms); the direct simulator 0.
+    /// its timing implies (1 at 16 ms, 0 at 1 ms), and the direct
+    /// simulator the same (`hexapod-sim`'s default).
     #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1))]
     pub(crate) command_lag_ticks: Option<u64>,
 }

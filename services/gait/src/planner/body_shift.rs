@@ -34,9 +34,13 @@ impl Planner {
                 f64::from(t.translation_m[1]),
                 f64::from(t.translation_m[2]),
             );
+            // Ahead of the feet's centroid along the step (see
+            // `Pattern::lead_fraction`), in the levelled frame.
+            let step_m = self.steering.motion.step_m;
+            let lead = Vector3::new(step_m.x, step_m.y, 0.0) * self.pattern.lead_fraction();
             // The commanded turn about the levelled body's vertical.
             let turn = self.step_turn();
-            let stage = self.begin_shift(rotation * turn, r * translation);
+            let stage = self.begin_shift(rotation * turn, r * (translation + lead));
             if !super::pattern::paced_by_servo_speed(self.config.kind) {
                 return Step::to(stage);
             }
@@ -197,6 +201,29 @@ mod tests {
         // Its first tick of the shift at once.
         assert!(matches!(step.next, Stage::Shift { done: 1, .. }));
         assert_ne!(p.feet, feet);
+    }
+
+    /// Over level ground in the stance the leveller's answer is no move;
+    /// the pentapod's body goes a twelfth of the cycle's step ahead of it
+    /// (7.5 mm of the 9 cm stride), so that it makes the whole stride a
+    /// cycle; the tripod's aim needs no lead.
+    #[test]
+    fn the_pentapod_leads_the_feet_centroid_by_half_a_step() {
+        for (kind, lead_m) in [(GaitKind::Adaptive, 0.09 / 12.0), (GaitKind::Tripod, 0.0)] {
+            let mut p = Planner::new(RobotModel::default(), GaitConfig::new(kind));
+            let answer = target_for(&p, 7);
+            let centred = Vector3::from(answer.translation_m.map(f64::from));
+            assert!(centred.x.abs() < 1e-6, "{centred}");
+            let step = p.await_level(0, 7, 0, Some(&answer), false);
+            let Stage::Shift { origin, .. } = step.next else {
+                panic!("{:?}", step.next);
+            };
+            let expected = centred + Vector3::new(lead_m, 0.0, 0.0);
+            assert!(
+                (origin - expected).norm() < 1e-6,
+                "{kind:?}: {origin} vs {expected}"
+            );
+        }
     }
 
     #[test]

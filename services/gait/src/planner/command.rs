@@ -15,7 +15,9 @@ use nalgebra::{Rotation3, UnitQuaternion, Vector2, Vector3};
 
 /// The body motion of one whole leg cycle (every leg stepping once), in the
 /// body frame: each swing foot is placed half of it ahead of its stance
-/// point, and the body makes a sixth of it per step.
+/// point, and the pentapod's body makes a sixth of it per step (the
+/// leveller's pose a twelfth of it ahead of the feet's centroid, see
+/// `Pattern::lead_fraction`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CycleMotion {
     pub step_m: Vector2<f64>,

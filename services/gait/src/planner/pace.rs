@@ -6,7 +6,7 @@
 //! the mean speed at its middle and take half as long again. Body shifts,
 //! carried by the standing legs, keep the smoothstep.
 
-use super::{Planner, pattern};
+use super::{CarriedShift, Planner, pattern};
 use hexapod_model::TICK_S;
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::Vector3;
@@ -76,6 +76,40 @@ impl Planner {
                 _ => false,
             }
         })
+    }
+
+    /// Ticks, `ticks` or more, for the pentapod's swing legs to lift by
+    /// `lift` while the standing legs carry the body shift `carry` (which
+    /// then takes at least as long): the lifting foot rises from where it
+    /// stands in the world, so in the body frame it also goes back with the
+    /// shift, and the two motions together must keep to the swing's pace.
+    pub(super) fn carried_lift_ticks(
+        &self,
+        carry: &CarriedShift,
+        ticks: u32,
+        lift: Vector3<f64>,
+    ) -> u32 {
+        let limit_rad =
+            self.config.swing_speed_fraction * self.robot.servo.no_load_speed_rad_s() * TICK_S;
+        (ticks.max(1)..=MAX_MOVE_TICKS)
+            .find(|&n| {
+                let shift_ticks = carry.ticks.max(n);
+                pattern::members(&self.swing).all(|leg| {
+                    let geometry = self.robot.leg_geometry(leg);
+                    let at = |k: u32| {
+                        let s = (f64::from(k) / f64::from(n)).min(1.0);
+                        let foot = carry.feet_after(k.min(shift_ticks))[leg.index()] + lift * s;
+                        geometry.inverse(&foot).ok()
+                    };
+                    (1..=shift_ticks).all(|k| match (at(k - 1), at(k)) {
+                        (Some(a), Some(b)) => {
+                            a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= limit_rad)
+                        }
+                        _ => true,
+                    })
+                })
+            })
+            .unwrap_or(MAX_MOVE_TICKS)
     }
 
     /// The fewest ticks (at least `min_move_ticks`) in which no joint of

@@ -8,10 +8,11 @@
 //! - tripod: LF-LR-RM, then RF-RR-LM: three feet stand.
 //!
 //! The body shift after a landing (the leveller's answer) centres the body
-//! over all six feet, so the feet of a gait with `g` groups settle, in the
-//! body frame, between a landing at `aim` ahead of the stance point and a
-//! lift-off behind it; the body advances `2 aim / (g + 1)` per group (see
-//! [`Pattern::aim_m`]).
+//! over all six feet, plus a `lead` along the step, so the feet of a gait
+//! with `g` groups settle, in the body frame, between a landing at `aim`
+//! ahead of the stance point and a lift-off behind it; the body advances
+//! `2 (aim + lead) / (g + 1)` per group (see [`Pattern::aim_m`] and
+//! [`Pattern::lead_fraction`]).
 
 use hexapod_ipc::messages::GaitKind;
 use hexapod_model::legs::{LegId, NUM_LEGS};
@@ -62,18 +63,38 @@ impl Pattern {
 
     /// How far ahead of its stance point a sensing gait's swing foot
     /// lands, for a cycle `stride_m` long. The leveller centres the body
-    /// over the six feet after each landing, so with `g` groups the feet
-    /// settle between `aim` ahead and `aim (g - 1) / (g + 1)` behind, and
-    /// the body advances `2 aim / (g + 1)` per group: the pentapod's half
-    /// stride puts its rearmost foot 3.2 cm behind (1.3 cm a step); the
-    /// multi-leg gaits aim 6 cm ahead, which keeps the rearmost foot no
-    /// further behind (ripple 3 cm, tripod 2 cm) for 3 and 4 cm a group.
-    /// The open-loop gaits do not centre: they aim half a stride ahead and
-    /// move the body a group's share of the stride.
+    /// over the six feet after each landing, so with `g` groups and no
+    /// lead the feet settle between `aim` ahead and `aim (g - 1) / (g + 1)`
+    /// behind, and the body advances `2 aim / (g + 1)` per group. The
+    /// pentapod aims half a stride ahead and leads by a twelfth (below):
+    /// its feet range half a stride either side and the body makes a sixth
+    /// of the stride a step. The multi-leg gaits aim 6 cm ahead with no
+    /// lead, which keeps the rearmost foot 3 cm (ripple) and 2 cm (tripod)
+    /// behind for 3 and 4 cm a group. The open-loop gaits do not centre:
+    /// they aim half a stride ahead and move the body a group's share of
+    /// the stride.
     pub fn aim_m(self, stride_m: f64) -> f64 {
         match self {
             Pattern::Pentapod => stride_m / 2.0,
             Pattern::Ripple | Pattern::Tripod => stride_m * 2.0 / 3.0,
+        }
+    }
+
+    /// How far ahead of the feet's centroid the leveller's body pose is
+    /// put, as a fraction of the cycle's step vector. Centred on all six
+    /// feet, the pentapod's body advanced 2/7 of the aim a step, 6/7 of the
+    /// stride a cycle (flat ground, nominal: 7.6 cm of 9 per cycle, so 6/7
+    /// of the commanded speed), and after each shift it stood 6.4 mm behind
+    /// the centroid of the five feet that carry it through the next swing.
+    /// Half a step ahead (1/12 of the cycle's motion) it stands over that
+    /// centroid along the step, and the body makes the whole stride a
+    /// cycle. The multi-leg gaits' aims were chosen for their pace without
+    /// a lead (a lead there would take their rear feet further back than
+    /// the pentapod's).
+    pub fn lead_fraction(self) -> f64 {
+        match self {
+            Pattern::Pentapod => 1.0 / 12.0,
+            Pattern::Ripple | Pattern::Tripod => 0.0,
         }
     }
 
