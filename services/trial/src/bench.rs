@@ -33,7 +33,8 @@ pub struct BenchArgs {
     #[arg(long)]
     substeps: Option<usize>,
     /// The direct simulator's pipeline delay, 0 or 1 tick (`hexapod-trial
-    /// run --command-lag-ticks`; default the simulator's, 0). Not in the
+    /// run --command-lag-ticks`; default the simulator's, the bus's own:
+    /// 1 at the 16 ms latency timer, 0 at 1 ms). Not in the
     /// CSV columns: the rows' `rerun` command carries it.
     #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1))]
     command_lag_ticks: Option<u64>,
