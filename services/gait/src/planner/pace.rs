@@ -152,6 +152,7 @@ impl Planner {
 mod tests {
     use super::super::*;
     use hexapod_model::TICK_S;
+    use nalgebra::UnitQuaternion;
 
     #[test]
     fn a_paced_move_keeps_every_joint_under_the_speed_limit_with_the_fewest_ticks() {
@@ -183,6 +184,55 @@ mod tests {
         assert!(worst(n) <= limit, "{n} ticks: {}", worst(n));
         assert!(worst(n - 1) > limit, "{} ticks would do", n - 1);
         assert!((2..10).contains(&n), "{n}");
+    }
+
+    /// The pentapod's LF lifts 4.5 cm while the body shifts 1.5 cm forward
+    /// under it: the foot's path in the body frame is the lift plus the
+    /// shift's move back, and the fewest ticks that keep every joint of it
+    /// under the pace are one more than the lift's own (5).
+    #[test]
+    fn a_lift_carried_with_a_shift_is_paced_on_both_motions() {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
+        p.swing = pattern::set_of(&[LegId::LF]);
+        let lift = Vector3::new(0.0, 0.0, p.config.lift_m);
+        // LF 2.5 cm behind its stance point as it lifts.
+        p.feet[0].x -= 0.025;
+        let to = std::array::from_fn(|i| p.feet[i] + lift);
+        let alone = p.swing_ticks(&p.feet, &to, 99);
+        let carry = CarriedShift {
+            feet: p.feet,
+            rotation: UnitQuaternion::identity(),
+            origin: Vector3::new(0.015, 0.0, 0.0),
+            ticks: 4,
+            lift_delay: 0,
+            stopped: false,
+        };
+        let limit = 0.85 * p.robot.servo.no_load_speed_rad_s() * TICK_S;
+        let worst = |n: u32| {
+            let g = p.robot.leg_geometry(LegId::LF);
+            let m = carry.ticks.max(n);
+            let at = |k: u32| {
+                let s = (f64::from(k) / f64::from(n)).min(1.0);
+                g.inverse(&(carry.feet_after(k.min(m))[0] + lift * s))
+                    .unwrap()
+            };
+            (1..=m)
+                .map(|k| {
+                    let (a, b) = (at(k - 1), at(k));
+                    (0..3).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max)
+                })
+                .fold(0.0, f64::max)
+        };
+        let n = p.carried_lift_ticks(&carry, alone, lift);
+        assert!(worst(n) <= limit, "{n} ticks: {}", worst(n));
+        assert!(n > alone, "the lift's own {alone} ticks would do");
+        assert!(worst(alone) > limit && worst(n - 1) > limit);
+        // Without a shift it is the lift's own pace.
+        let still = CarriedShift {
+            origin: Vector3::zeros(),
+            ..carry
+        };
+        assert_eq!(p.carried_lift_ticks(&still, alone, lift), alone);
     }
 
     #[test]
