@@ -8,6 +8,7 @@
 
 use super::{CarriedShift, Planner, pattern};
 use hexapod_model::TICK_S;
+use hexapod_model::kinematics::LegAngles;
 use hexapod_model::legs::{LegId, NUM_LEGS};
 use nalgebra::Vector3;
 
@@ -63,8 +64,7 @@ impl Planner {
     /// Whether every swing leg's joints moved from the feet `before` to
     /// the feet now within `swing_speed_fraction` of the no-load speed.
     pub(super) fn swing_within_pace(&self, before: &[Vector3<f64>; NUM_LEGS]) -> bool {
-        let limit_rad =
-            self.config.swing_speed_fraction * self.robot.servo.no_load_speed_rad_s() * TICK_S;
+        let limit_rad = self.pace_limit_rad(self.config.swing_speed_fraction);
         pattern::members(&self.swing).all(|leg| {
             let geometry = self.robot.leg_geometry(leg);
             let i = leg.index();
@@ -72,7 +72,7 @@ impl Planner {
                 geometry.inverse(&before[i]),
                 geometry.inverse(&self.feet[i]),
             ) {
-                (Ok(a), Ok(b)) => a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= limit_rad),
+                (Ok(a), Ok(b)) => step_within(&a, &b, limit_rad),
                 _ => false,
             }
         })
@@ -89,23 +89,16 @@ impl Planner {
         ticks: u32,
         lift: Vector3<f64>,
     ) -> u32 {
-        let limit_rad =
-            self.config.swing_speed_fraction * self.robot.servo.no_load_speed_rad_s() * TICK_S;
+        let limit_rad = self.pace_limit_rad(self.config.swing_speed_fraction);
         (ticks.max(1)..=MAX_MOVE_TICKS)
             .find(|&n| {
                 let shift_ticks = carry.ticks.max(n);
                 pattern::members(&self.swing).all(|leg| {
                     let geometry = self.robot.leg_geometry(leg);
-                    let at = |k: u32| {
+                    path_within(limit_rad, shift_ticks, |k| {
                         let s = (f64::from(k) / f64::from(n)).min(1.0);
                         let foot = carry.feet_after(k.min(shift_ticks))[leg.index()] + lift * s;
                         geometry.inverse(&foot).ok()
-                    };
-                    (1..=shift_ticks).all(|k| match (at(k - 1), at(k)) {
-                        (Some(a), Some(b)) => {
-                            a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= limit_rad)
-                        }
-                        _ => true,
                     })
                 })
             })
@@ -125,27 +118,42 @@ impl Planner {
         fraction: f64,
         profile: fn(f64) -> f64,
     ) -> u32 {
-        let limit_rad = fraction * self.robot.servo.no_load_speed_rad_s() * TICK_S;
+        let limit_rad = self.pace_limit_rad(fraction);
         let min = self.config.min_move_ticks.max(1);
         (min..=MAX_MOVE_TICKS)
             .find(|&n| {
                 legs.iter().all(|&leg| {
                     let geometry = self.robot.leg_geometry(leg);
-                    let at = |k: u32| {
+                    let i = leg.index();
+                    path_within(limit_rad, n, |k| {
                         let s = profile(f64::from(k) / f64::from(n));
-                        let i = leg.index();
                         geometry.inverse(&(from[i] + (to[i] - from[i]) * s)).ok()
-                    };
-                    (1..=n).all(|k| match (at(k - 1), at(k)) {
-                        (Some(a), Some(b)) => {
-                            a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= limit_rad)
-                        }
-                        _ => true,
                     })
                 })
             })
             .unwrap_or(MAX_MOVE_TICKS)
     }
+
+    /// The most a joint may turn in a tick at `fraction` of the no-load
+    /// speed.
+    fn pace_limit_rad(&self, fraction: f64) -> f64 {
+        fraction * self.robot.servo.no_load_speed_rad_s() * TICK_S
+    }
+}
+
+/// Whether no joint turns by more than `limit_rad` from `a` to `b`.
+fn step_within(a: &LegAngles, b: &LegAngles, limit_rad: f64) -> bool {
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() <= limit_rad)
+}
+
+/// Whether the path of joint angles `at(0..=ticks)` keeps every tick's
+/// step within `limit_rad`; points without a joint solution (`None`) are
+/// left out (the planner does not command them).
+fn path_within(limit_rad: f64, ticks: u32, at: impl Fn(u32) -> Option<LegAngles>) -> bool {
+    (1..=ticks).all(|k| match (at(k - 1), at(k)) {
+        (Some(a), Some(b)) => step_within(&a, &b, limit_rad),
+        _ => true,
+    })
 }
 
 #[cfg(test)]
