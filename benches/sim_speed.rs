@@ -1,4 +1,4 @@
-//! How fast the simulator runs: `cargo bench --bench sim_speed [-- --substeps 6,11] [-- --trial-only]`.
+//! How fast the simulator runs: `cargo bench --bench sim_speed [-- --substeps 6,11,11x1] [-- --trial-only]`.
 //!
 //! 1. Physics alone, in the `hexapod-sim` process: each built-in scenario,
 //!    the robot holding its stance (`--stand 10`), single-threaded.
@@ -11,7 +11,8 @@
 //!    sim's wall time went (its own stop line).
 //!
 //! With `--substeps K1,K2,...` every figure is measured at each step size in
-//! turn, back to back (A/B pairs at similar load); by default at the
+//! turn, back to back (A/B pairs at similar load); `KxN` also sets the
+//! solver iterations per step (`--solver-iterations N`); by default at the
 //! simulator's default. Each figure carries the load average at its end:
 //! real-time factors are only comparable at similar load. Prints figures;
 //! the target is at least 10x real time for the whole trial, alone.
@@ -43,26 +44,50 @@ fn children_cpu_s() -> f64 {
     s(usage.ru_utime) + s(usage.ru_stime)
 }
 
-fn substeps_args(substeps: Option<usize>) -> Vec<String> {
-    substeps
-        .map(|k| vec!["--substeps".to_string(), k.to_string()])
-        .unwrap_or_default()
+/// One physics setting under test: steps per tick and solver iterations
+/// per step, each the simulator's default when not given.
+#[derive(Debug, Clone, Copy)]
+struct Physics {
+    substeps: Option<usize>,
+    iterations: Option<usize>,
 }
 
-fn stand_figures(scenario: &str, substeps: Option<usize>) -> serde_json::Value {
+impl Physics {
+    fn args(self) -> Vec<String> {
+        let mut args = Vec::new();
+        if let Some(k) = self.substeps {
+            args.extend(["--substeps".to_string(), k.to_string()]);
+        }
+        if let Some(n) = self.iterations {
+            args.extend(["--solver-iterations".to_string(), n.to_string()]);
+        }
+        args
+    }
+
+    /// A name for its processes' namespace and logs.
+    fn tag(self) -> String {
+        format!(
+            "{}x{}",
+            self.substeps.unwrap_or(0),
+            self.iterations.unwrap_or(0)
+        )
+    }
+}
+
+fn stand_figures(scenario: &str, physics: Physics) -> serde_json::Value {
     let out = Command::new("taskset")
         .args(["-c", "0"])
         .arg(binary_path("hexapod-sim"))
         .args(["--scenario", scenario, "--stand", "10"])
-        .args(substeps_args(substeps))
+        .args(physics.args())
         .output()
         .expect("hexapod-sim runs (build the workspace in release first)");
     let text = String::from_utf8_lossy(&out.stdout);
     serde_json::from_str(text.lines().last().unwrap_or("{}")).expect("stand report")
 }
 
-fn lockstep_factor(ticks: u64, substeps: Option<usize>) -> (f64, f64) {
-    let ns = format!("bench-{}-{}", std::process::id(), substeps.unwrap_or(0));
+fn lockstep_factor(ticks: u64, physics: Physics) -> (f64, f64) {
+    let ns = format!("bench-{}-{}", std::process::id(), physics.tag());
     let log_dir = std::env::temp_dir().join(format!("hexapod-{ns}"));
     // The system file's lockstep simulator alone (this process answers for
     // the controllers), pinned to core 0 by taskset.
@@ -76,7 +101,7 @@ fn lockstep_factor(ticks: u64, substeps: Option<usize>) -> (f64, f64) {
             ],
         )
         .expect("the sim mode plans");
-    let extra = substeps_args(substeps);
+    let extra = physics.args();
     let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
     plan.add_args("sim", &extra).expect("the plan has a sim");
     plan.services.retain(|s| s.name == "sim");
@@ -128,11 +153,11 @@ struct TrialFigures {
     sim_breakdown: String,
 }
 
-fn whole_trial(substeps: Option<usize>) -> TrialFigures {
+fn whole_trial(physics: Physics) -> TrialFigures {
     let log_dir = std::env::temp_dir().join(format!(
         "hexapod-sim-speed-{}-{}",
         std::process::id(),
-        substeps.unwrap_or(0)
+        physics.tag()
     ));
     let cpu_before = children_cpu_s();
     let out = Command::new(binary_path("hexapod-trial"))
@@ -145,7 +170,7 @@ fn whole_trial(substeps: Option<usize>) -> TrialFigures {
             "--log-dir",
         ])
         .arg(&log_dir)
-        .args(substeps_args(substeps))
+        .args(physics.args())
         .output()
         .expect("hexapod-trial runs (build the workspace in release first)");
     let cpu_s = children_cpu_s() - cpu_before;
@@ -165,15 +190,34 @@ fn whole_trial(substeps: Option<usize>) -> TrialFigures {
     }
 }
 
-fn parse_substeps(args: &[String]) -> Vec<Option<usize>> {
+/// `--substeps K1,K2x2,...`: each entry steps per tick, optionally with
+/// `xN` solver iterations.
+fn parse_physics(args: &[String]) -> Vec<Physics> {
+    let whole = |t: &str| {
+        t.trim()
+            .parse()
+            .expect("--substeps: whole numbers, K or KxN")
+    };
     match args.iter().position(|a| a == "--substeps") {
         Some(i) => args
             .get(i + 1)
-            .expect("--substeps K1,K2,...")
+            .expect("--substeps K1,K2xN,...")
             .split(',')
-            .map(|k| Some(k.trim().parse().expect("--substeps: whole numbers")))
+            .map(|entry| match entry.split_once('x') {
+                Some((k, n)) => Physics {
+                    substeps: Some(whole(k)),
+                    iterations: Some(whole(n)),
+                },
+                None => Physics {
+                    substeps: Some(whole(entry)),
+                    iterations: None,
+                },
+            })
             .collect(),
-        None => vec![None],
+        None => vec![Physics {
+            substeps: None,
+            iterations: None,
+        }],
     }
 }
 
@@ -183,22 +227,22 @@ fn main() {
         return;
     }
     let trial_only = args.iter().any(|a| a == "--trial-only");
-    let step_sizes = parse_substeps(&args);
+    let settings = parse_physics(&args);
     println!("hexapod-sim speed (steps/tick: physics steps per 33 ms tick)");
     println!(
         "| steps/tick | solver iterations | what | real-time factor | detail | load average |"
     );
     println!("|---|---|---|---|---|---|");
-    for &substeps in &step_sizes {
+    for &physics in &settings {
         // The settings in force, as the simulator reports them.
-        let flat = stand_figures("flat", substeps);
+        let flat = stand_figures("flat", physics);
         let (k, iterations) = (
             flat["substeps"].as_u64().unwrap_or(0),
             flat["solver_iterations"].as_u64().unwrap_or(0),
         );
         if !trial_only {
             for scenario in ["flat", "incline", "stairs", "blocks", "rough"] {
-                let r = stand_figures(scenario, substeps);
+                let r = stand_figures(scenario, physics);
                 println!(
                     "| {k} | {iterations} | stand 10 s, {scenario}, one core | {:.1}x | {:.0} physics steps/s | {} |",
                     r["realtime_factor"].as_f64().unwrap_or(f64::NAN),
@@ -207,13 +251,13 @@ fn main() {
                 );
             }
             let ticks = 3000;
-            let (factor, ms_per_tick) = lockstep_factor(ticks, substeps);
+            let (factor, ms_per_tick) = lockstep_factor(ticks, physics);
             println!(
                 "| {k} | {iterations} | sim process alone in lockstep, rough, one core, {ticks} ticks answered over iceoryx2 | {factor:.1}x | {ms_per_tick:.2} ms per tick | {} |",
                 load_average()
             );
         }
-        let t = whole_trial(substeps);
+        let t = whole_trial(physics);
         let sim_s = t.report["sim_time_s"].as_f64().unwrap_or(f64::NAN);
         println!(
             "| {k} | {iterations} | whole trial, flat, adaptive (sim, contact, gait, leveller, judge) | {:.1}x | {} in {:.1} s simulated, {:.1} s wall; CPU of all its processes {:.1} s ({:.1} simulated s per CPU s); sim: {} | {} |",

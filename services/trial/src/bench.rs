@@ -32,6 +32,9 @@ pub struct BenchArgs {
     /// Physics steps per tick (default: the simulator's).
     #[arg(long)]
     substeps: Option<usize>,
+    /// Solver iterations per physics step (default: the simulator's).
+    #[arg(long)]
+    solver_iterations: Option<usize>,
     /// The direct simulator's pipeline delay, 0 or 1 tick (`hexapod-trial
     /// run --command-lag-ticks`; default the simulator's, the bus's own:
     /// 1 at the 16 ms latency timer, 0 at 1 ms). Not in the
@@ -109,6 +112,7 @@ fn run_args(job: &Job, args: &BenchArgs) -> RunArgs {
         },
         randomize: Some(job.seed),
         substeps: args.substeps,
+        solver_iterations: args.solver_iterations,
         end_when_stuck: true,
         csv_row: false,
         heading_hold: false,
@@ -131,6 +135,9 @@ fn command(args: &RunArgs) -> String {
     if let Some(k) = args.substeps {
         line.push_str(&format!(" --substeps {k}"));
     }
+    if let Some(n) = args.solver_iterations {
+        line.push_str(&format!(" --solver-iterations {n}"));
+    }
     if let Some(lag) = args.bus.command_lag_ticks {
         line.push_str(&format!(" --command-lag-ticks {lag}"));
     }
@@ -140,7 +147,7 @@ fn command(args: &RunArgs) -> String {
     line
 }
 
-pub const CSV_HEADER: &str = "scenario,gait,seed,substeps,success,reason,distance_m,sim_time_s,wall_time_s,realtime_factor,speed_m_per_s,max_tilt_deg,body_contact_s,min_support_legs,peak_femur_torque_frac,landings,landing_p95_femur_torque_frac,landing_max_femur_torque_frac,fell,stuck,overload_shutdowns,missed_ticks,landing_torques_frac,rerun";
+pub const CSV_HEADER: &str = "scenario,gait,seed,substeps,solver_iterations,success,reason,distance_m,sim_time_s,wall_time_s,realtime_factor,speed_m_per_s,max_tilt_deg,body_contact_s,min_support_legs,peak_femur_torque_frac,landings,landing_p95_femur_torque_frac,landing_max_femur_torque_frac,fell,stuck,overload_shutdowns,missed_ticks,landing_torques_frac,rerun";
 
 /// A CSV field, quoted when it holds a comma, a quote or a line break.
 fn field(text: &str) -> String {
@@ -162,6 +169,8 @@ pub fn csv_row(r: &TrialReport, args: &RunArgs) -> String {
         field(&r.gait),
         args.randomize.map_or(String::new(), |s| s.to_string()),
         args.substeps.map_or(String::new(), |k| k.to_string()),
+        args.solver_iterations
+            .map_or(String::new(), |n| n.to_string()),
         r.success.to_string(),
         field(&r.reason),
         format!("{:.4}", r.distance_m),
@@ -213,6 +222,7 @@ pub struct Row {
     scenario: String,
     gait: String,
     substeps: String,
+    solver_iterations: String,
     success: bool,
     speed_m_per_s: f64,
     realtime_factor: f64,
@@ -221,6 +231,24 @@ pub struct Row {
     stuck: bool,
     overload_shutdowns: u32,
     landing_torques_frac: Vec<f64>,
+}
+
+impl Row {
+    /// The physics settings of the row's trial, as the table shows them:
+    /// steps per tick ("default" when not given), and "x N" solver
+    /// iterations when given.
+    fn physics(&self) -> String {
+        let steps = if self.substeps.is_empty() {
+            "default"
+        } else {
+            &self.substeps
+        };
+        if self.solver_iterations.is_empty() {
+            steps.to_string()
+        } else {
+            format!("{steps} x {}", self.solver_iterations)
+        }
+    }
 }
 
 fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
@@ -254,6 +282,7 @@ fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
         scenario: get("scenario").to_string(),
         gait: get("gait").to_string(),
         substeps: get("substeps").to_string(),
+        solver_iterations: get("solver_iterations").to_string(),
         success: flag("success")?,
         speed_m_per_s: num("speed_m_per_s")?,
         realtime_factor: num("realtime_factor")?,
@@ -305,13 +334,13 @@ fn median(values: &[f64]) -> f64 {
     }
 }
 
-/// The Markdown table, one line per terrain, gait and step count, in the
+/// The Markdown table, one line per terrain, gait and physics setting, in the
 /// order the rows first appear.
 pub fn table(rows: &[Row]) -> String {
     let mut groups: BTreeMap<(usize, String, String, String), Vec<&Row>> = BTreeMap::new();
     let mut order: Vec<(String, String, String)> = Vec::new();
     for r in rows {
-        let key = (r.scenario.clone(), r.gait.clone(), r.substeps.clone());
+        let key = (r.scenario.clone(), r.gait.clone(), r.physics());
         let index = order.iter().position(|k| *k == key).unwrap_or_else(|| {
             order.push(key.clone());
             order.len() - 1
@@ -322,9 +351,9 @@ pub fn table(rows: &[Row]) -> String {
             .push(r);
     }
     let mut out = String::from(
-        "| scenario | gait | steps/tick | trials | success | 95 % interval | median speed cm/s | landings | landing femur torque p95 / max (of stall) | falls | body contact | stuck | overload shutdowns | median real-time factor |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | gait | steps/tick (x solver iterations) | trials | success | 95 % interval | median speed cm/s | landings | landing femur torque p95 / max (of stall) | falls | body contact | stuck | overload shutdowns | median real-time factor |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
-    for ((_, scenario, gait, substeps), group) in groups {
+    for ((_, scenario, gait, steps), group) in groups {
         let n = group.len() as u64;
         let successes = group.iter().filter(|r| r.success).count() as u64;
         let (lo, hi) = wilson_95(successes, n);
@@ -338,11 +367,6 @@ pub fn table(rows: &[Row]) -> String {
         let max = crate::landing::quantile(&torques, 1.0).unwrap_or(f64::NAN);
         let count = |f: &dyn Fn(&Row) -> bool| group.iter().filter(|r| f(r)).count();
         let shutdowns: u32 = group.iter().map(|r| r.overload_shutdowns).sum();
-        let steps = if substeps.is_empty() {
-            "default".to_string()
-        } else {
-            substeps
-        };
         out.push_str(&format!(
             "| {scenario} | {gait} | {steps} | {n} | {successes}/{n} ({:.0} %) | {:.0}-{:.0} % | {:.2} | {} | {p95:.2} / {max:.2} | {} | {} | {} | {shutdowns} in {} trials | {:.1}x |\n",
             100.0 * successes as f64 / n as f64,
@@ -382,6 +406,9 @@ pub fn run(args: &BenchArgs, shutdown: &AtomicBool) -> Result<(), String> {
     }
     if args.substeps == Some(0) {
         return Err("--substeps must be at least 1".into());
+    }
+    if args.solver_iterations == Some(0) {
+        return Err("--solver-iterations must be at least 1".into());
     }
     let all = jobs(args)?;
     if args.list {
@@ -517,7 +544,7 @@ mod tests {
 
     fn row(scenario: &str, success: bool, speed: f64, torques: &str) -> String {
         format!(
-            "{scenario},adaptive,7,6,{success},\"body on the terrain for more than 2 s, at x = 0.80 m\",1.0,100,10,10.0,{speed},3.0,0.00,5,0.4,2,0.2,0.3,false,false,0,0,{torques},\"hexapod-trial run --scenario {scenario} --csv-row\""
+            "{scenario},adaptive,7,6,,{success},\"body on the terrain for more than 2 s, at x = 0.80 m\",1.0,100,10,10.0,{speed},3.0,0.00,5,0.4,2,0.2,0.3,false,false,0,0,{torques},\"hexapod-trial run --scenario {scenario} --csv-row\""
         )
     }
 
@@ -548,8 +575,27 @@ mod tests {
     }
 
     #[test]
+    fn solver_iterations_make_a_group_of_their_own() {
+        let given = row("flat", true, 0.011, "0.1").replacen(",7,6,,", ",7,6,2,", 1);
+        let text = format!("{}\n{given}\n", row("flat", true, 0.011, "0.1"));
+        let table = table(&parse_rows("t.csv", &text).unwrap());
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines.len(), 4, "{table}");
+        assert!(
+            lines[2].starts_with("| flat | adaptive | 6 | 1 |"),
+            "{}",
+            lines[2]
+        );
+        assert!(
+            lines[3].starts_with("| flat | adaptive | 6 x 2 | 1 |"),
+            "{}",
+            lines[3]
+        );
+    }
+
+    #[test]
     fn a_short_row_is_refused_with_its_line() {
         let e = parse_rows("t.csv", "flat,adaptive,7\n").unwrap_err();
-        assert!(e.starts_with("t.csv:1: 3 fields, expected 24"), "{e}");
+        assert!(e.starts_with("t.csv:1: 3 fields, expected 25"), "{e}");
     }
 }

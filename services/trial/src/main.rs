@@ -89,6 +89,9 @@ pub(crate) struct RunArgs {
     /// Physics steps per 33 ms tick (default: the simulator's).
     #[arg(long, value_name = "K")]
     substeps: Option<usize>,
+    /// Solver iterations per physics step (default: the simulator's).
+    #[arg(long, value_name = "N")]
+    solver_iterations: Option<usize>,
     /// Fail at once when the body has not advanced 5 cm in 60 s (instead
     /// of walking in place until the time limit).
     #[arg(long)]
@@ -286,6 +289,9 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
     }
     if let Some(k) = args.substeps {
         plan.add_args(TRUTH_SOURCE, &["--substeps", &k.to_string()])?;
+    }
+    if let Some(n) = args.solver_iterations {
+        plan.add_args(TRUTH_SOURCE, &["--solver-iterations", &n.to_string()])?;
     }
     if args.heading_hold {
         for service in plan.services.iter_mut().filter(|s| s.name == "gait") {
@@ -555,6 +561,7 @@ fn table(
                     kill: Vec::new(),
                     randomize: None,
                     substeps: None,
+                    solver_iterations: None,
                     end_when_stuck: false,
                     csv_row: false,
                 },
