@@ -44,7 +44,8 @@ pub struct BenchArgs {
     /// Only these terrains (comma separated; default: every built-in).
     #[arg(long, value_delimiter = ',')]
     scenarios: Vec<String>,
-    /// Only these gaits (comma separated; default: both).
+    /// Only these gaits (comma separated; default: the paper's two,
+    /// adaptive and regular).
     #[arg(long, value_delimiter = ',')]
     gaits: Vec<GaitKind>,
     /// Where the CSV rows go.
@@ -75,7 +76,9 @@ fn jobs(args: &BenchArgs) -> Result<Vec<Job>, String> {
         args.scenarios.clone()
     };
     let gaits = if args.gaits.is_empty() {
-        GaitKind::ALL.to_vec()
+        // The paper's comparison; the multi-leg gaits are meant for more
+        // reads a tick than the benchmark's direct simulator gives.
+        vec![GaitKind::Adaptive, GaitKind::Regular]
     } else {
         args.gaits.clone()
     };
@@ -591,6 +594,23 @@ mod tests {
             "{}",
             lines[3]
         );
+    }
+
+    #[test]
+    fn by_default_the_benchmark_runs_the_papers_two_gaits_on_every_built_in() {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            bench: BenchArgs,
+        }
+        let cli = <Cli as clap::Parser>::try_parse_from(["bench", "--trials", "2"]).unwrap();
+        let all = jobs(&cli.bench).unwrap();
+        assert_eq!(all.len(), 2 * BUILT_INS.len() * 2);
+        assert!(
+            all.iter()
+                .all(|j| matches!(j.gait, GaitKind::Adaptive | GaitKind::Regular))
+        );
+        assert_eq!((all[0].seed, all[all.len() - 1].seed), (1, 2));
     }
 
     #[test]
