@@ -323,6 +323,8 @@ pub struct SimTruthRec {
     pub foot_contact: Vec<bool>,
     pub body_contact: bool,
     pub shin_contact: bool,
+    pub foot_slip_m: Vec<f32>,
+    pub foot_position_m: Vec<Vec3>,
 }
 
 impl From<&SimTruth> for SimTruthRec {
@@ -339,6 +341,8 @@ impl From<&SimTruth> for SimTruthRec {
             foot_contact,
             body_contact,
             shin_contact,
+            foot_slip_m,
+            foot_position_m,
         } = t;
         SimTruthRec {
             tick: *tick,
@@ -352,6 +356,8 @@ impl From<&SimTruth> for SimTruthRec {
             foot_contact: foot_contact.iter().map(|c| c.get()).collect(),
             body_contact: body_contact.get(),
             shin_contact: shin_contact.get(),
+            foot_slip_m: foot_slip_m.to_vec(),
+            foot_position_m: foot_position_m.iter().map(|&p| p.into()).collect(),
         }
     }
 }

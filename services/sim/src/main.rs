@@ -49,6 +49,9 @@ struct Args {
     /// Solver iterations per physics step.
     #[arg(long, default_value_t = PhysicsSettings::default().solver_iterations)]
     solver_iterations: usize,
+    /// Gauss-Seidel passes in each solver iteration.
+    #[arg(long, default_value_t = PhysicsSettings::default().pgs_iterations)]
+    pgs_iterations: usize,
     /// Stop after this many ticks.
     #[arg(long)]
     max_ticks: Option<u64>,
@@ -187,8 +190,10 @@ fn run(args: &Args) -> Result<(), BoxError> {
             serde_json::to_string(variant)?
         );
     }
-    if args.substeps == 0 || args.solver_iterations == 0 {
-        return Err("--substeps and --solver-iterations must be at least 1".into());
+    if args.substeps == 0 || args.solver_iterations == 0 || args.pgs_iterations == 0 {
+        return Err(
+            "--substeps, --solver-iterations and --pgs-iterations must be at least 1".into(),
+        );
     }
     if let Some(reads) = args.reads_per_tick
         && reads > hexapod_model::legs::NUM_JOINTS
@@ -198,6 +203,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
     let settings = PhysicsSettings {
         substeps: args.substeps,
         solver_iterations: args.solver_iterations,
+        pgs_iterations: args.pgs_iterations,
     };
     let mut world = World::new(&robot, &scenario, settings);
     for &(id, fraction) in &args.fault_weak_servo {

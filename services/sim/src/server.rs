@@ -440,5 +440,7 @@ pub fn sim_truth(world: &World, tick: u64, truth: &TickTruth) -> SimTruth {
         foot_contact: truth.foot_contact.map(Into::into),
         body_contact: truth.body_contact.into(),
         shin_contact: truth.shin_contact.into(),
+        foot_slip_m: truth.foot_slip_m,
+        foot_position_m: truth.foot_position_m,
     }
 }

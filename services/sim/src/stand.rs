@@ -29,6 +29,7 @@ pub struct StandReport {
     /// The physics settings the figures were measured at.
     pub substeps: usize,
     pub solver_iterations: usize,
+    pub pgs_iterations: usize,
     pub steps_per_s: f64,
     pub realtime_factor: f64,
     pub legs: Vec<LegReport>,
@@ -76,6 +77,7 @@ pub fn run(world: &mut World, duration_s: f64) -> StandReport {
         total_foot_force_n: legs.iter().map(|l| l.foot_force_n).sum(),
         substeps: world.settings().substeps,
         solver_iterations: world.settings().solver_iterations,
+        pgs_iterations: world.settings().pgs_iterations,
         steps_per_s: (world.physics_steps() - steps_before) as f64 / wall_s,
         realtime_factor: ticks as f64 * TICK_S / wall_s,
         legs,

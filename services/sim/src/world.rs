@@ -19,23 +19,36 @@ use rapier3d::prelude::*;
 pub struct PhysicsSettings {
     /// Physics steps per 33 ms tick.
     pub substeps: usize,
-    /// Solver iterations per step.
+    /// Solver iterations per step: rapier's substeps, each of which
+    /// rebuilds the robot's mass matrix (the cost of a step).
     pub solver_iterations: usize,
+    /// Gauss-Seidel passes over the constraints in each solver iteration
+    /// (nearly free next to the mass matrix): what holds a foot on static
+    /// friction.
+    pub pgs_iterations: usize,
 }
 
+/// A collider touches the terrain when the terrain pushed on it in a
+/// physics step: an impulse of a microsecond of 1 N (0.3 mN over a 3 ms step).
+const TOUCH_MIN_IMPULSE_NS: f64 = 1e-6;
+
 impl Default for PhysicsSettings {
-    /// 11 steps of 3 ms and 4 solver iterations: the foot contacts and the
-    /// servo springs (implicit in rapier) stay stable and a standing robot's
-    /// forces sum to its weight; see the note in README for the
-    /// measurements. (6 steps run a lockstep trial 1.7x faster and the
-    /// randomised benchmark agrees with 12 in 30 of 32 pairs; the
-    /// paper-claim blocks test's share of ticks on fewer than five feet
-    /// does not hold at 6 or 12: see "Speed and the physics step" in
-    /// README.)
+    /// 11 steps of 3 ms a tick, one solver iteration (substep) each with 2
+    /// Gauss-Seidel passes. Collisions are found and the servo reads
+    /// sampled every 3 ms, as with rapier's default of 4 iterations, which
+    /// made 44 substeps of 0.75 ms a tick and ran whole trials at 4.0x real
+    /// time. The passes hold static friction: standing on a 20 deg ramp at
+    /// friction 0.8 the feet crept 0.3-1.3 mm in 5 s at 4 iterations,
+    /// 1.6-5.6 mm at 1 iteration of 1 pass, 0.1-0.6 mm at 1 of 2. (4
+    /// passes: 0.01-0.07 mm, but the standing robot settles with its middle
+    /// feet carrying 2.2 N against 3.8 N on the others, and 3 units of
+    /// femur error where every other setting shows 2.) The randomised
+    /// benchmark decides: see "Speed and the physics step" in README.
     fn default() -> Self {
         Self {
             substeps: 11,
-            solver_iterations: 4,
+            solver_iterations: 1,
+            pgs_iterations: 2,
         }
     }
 }
@@ -55,6 +68,11 @@ pub struct TickTruth {
     pub load_raw: [u16; NUM_JOINTS],
     pub body_contact: bool,
     pub shin_contact: bool,
+    /// How far each foot touching the ground at both ends of the tick moved
+    /// along it (horizontally) in the tick: its slide.
+    pub foot_slip_m: [f32; NUM_LEGS],
+    /// Each foot's centre in the world at the end of the tick.
+    pub foot_position_m: [[f32; 3]; NUM_LEGS],
 }
 
 /// Sums over the physics steps of a tick being simulated.
@@ -114,6 +132,8 @@ pub struct World {
     steps: u64,
     /// Wall time spent inside rapier's step (where a tick's time goes).
     rapier_time: std::time::Duration,
+    /// Each foot's centre and whether it touched, at the last tick's end.
+    feet_at_tick_end: [([f32; 3], bool); NUM_LEGS],
 }
 
 /// Gap left under the lowest foot when the robot is placed, so that it
@@ -128,6 +148,7 @@ impl World {
         physics.gravity = Vector::new(0.0, 0.0, -GRAVITY_M_S2 as f32);
         physics.integration_parameters.dt = (TICK_S / settings.substeps as f64) as f32;
         physics.integration_parameters.num_solver_iterations = settings.solver_iterations;
+        physics.integration_parameters.num_internal_pgs_iterations = settings.pgs_iterations;
         let terrain = terrain::build(scenario, &mut physics.colliders);
 
         let stance: Vec<[f64; 3]> = LegId::ALL
@@ -190,6 +211,7 @@ impl World {
             time_s: 0.0,
             steps: 0,
             rapier_time: std::time::Duration::ZERO,
+            feet_at_tick_end: [([0.0; 3], false); NUM_LEGS],
         };
         world.configure_servo_dofs();
         let angles: Vec<f64> = stance.iter().flatten().copied().collect();
@@ -501,6 +523,20 @@ impl World {
             truth.servo_torque_nm[j] = (tick.torque_sum[j] / steps) as f32;
             truth.load_raw[j] = self.load_raw(&tick, j);
         }
+        for leg in 0..NUM_LEGS {
+            let t = self.physics.colliders[self.handles.feet[leg]]
+                .position()
+                .translation;
+            truth.foot_position_m[leg] = [t.x, t.y, t.z];
+            // A foot on the ground at both ends of the tick that moved
+            // along it slid (rolling moves the centre only by the radius
+            // times the tibia's turn: a twentieth of a millimetre a tick).
+            let (before, was_touching) = self.feet_at_tick_end[leg];
+            if was_touching && truth.foot_contact[leg] {
+                truth.foot_slip_m[leg] = (t.x - before[0]).hypot(t.y - before[1]);
+            }
+            self.feet_at_tick_end[leg] = ([t.x, t.y, t.z], truth.foot_contact[leg]);
+        }
         truth
     }
 
@@ -584,15 +620,16 @@ impl World {
     }
 
     /// Impulse of the last physics step on a collider from the terrain, and
-    /// whether it touches at all.
+    /// whether it touches: whether the terrain pushed on it in that step.
+    /// (A pair with active solver contacts is not yet a touch: rapier makes
+    /// speculative contacts up to 2 cm out, and a foot that hovered over a
+    /// bump, or stood unloaded in a dip, counted as support.)
     fn contact_impulse(&self, collider: ColliderHandle) -> ([f64; 3], bool) {
         let mut impulse = [0.0f64; 3];
-        let mut touching = false;
         for pair in self.physics.narrow_phase.contact_pairs_with(collider) {
             if !pair.has_any_active_contact() {
                 continue;
             }
-            touching = true;
             // The pair's impulse pushes collider2 away from collider1.
             let sign = if pair.collider2 == collider {
                 1.0
@@ -604,6 +641,8 @@ impl World {
             impulse[1] += sign * f64::from(total.y);
             impulse[2] += sign * f64::from(total.z);
         }
+        let [x, y, z] = impulse;
+        let touching = (x * x + y * y + z * z).sqrt() > TOUCH_MIN_IMPULSE_NS;
         (impulse, touching)
     }
 }

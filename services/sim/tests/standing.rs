@@ -143,3 +143,65 @@ fn standing_on_a_20_degree_incline_does_not_slide() {
     );
     assert!((report.total_foot_force_n / report.weight_n - 20f64.to_radians().cos()).abs() < 0.05);
 }
+
+/// A 20 deg ramp of the given friction under the start (as above).
+fn slope(friction: f64) -> Scenario {
+    let text = format!(
+        "name = \"slope\"\ngoal_x_m = 9\ntime_limit_s = 10\nfriction = {friction}\n\
+         [[box]]\ncenter_m = [0.0, 0.0, 0.3]\nsize_m = [3.0, 2.0, 0.4]\nrpy_deg = [0.0, -20.0, 0.0]\n"
+    );
+    Scenario::parse("slope", &text).unwrap()
+}
+
+/// Ticks of standing on `scenario` after 1 s of settling: how far the body
+/// moved, how far each foot slid by the world's own measure (summed over
+/// the ticks), and how far each foot's centre ended from where it began.
+fn slip_while_standing(scenario: &Scenario, ticks: usize) -> (f64, [f64; 6], [f64; 6]) {
+    let mut world = World::new(&RobotModel::default(), scenario, PhysicsSettings::default());
+    stand::run(&mut world, 1.0);
+    let (before, _) = world.body_pose();
+    let first = world.step_tick().foot_position_m;
+    let mut last = first;
+    let mut slid = [0.0; 6];
+    for _ in 0..ticks {
+        let truth = world.step_tick();
+        for (total, s) in slid.iter_mut().zip(truth.foot_slip_m) {
+            *total += f64::from(s);
+        }
+        last = truth.foot_position_m;
+    }
+    let (after, _) = world.body_pose();
+    let net = std::array::from_fn(|l| {
+        let d = |k: usize| f64::from(last[l][k] - first[l][k]);
+        (d(0) * d(0) + d(1) * d(1) + d(2) * d(2)).sqrt()
+    });
+    ((after - before).norm(), slid, net)
+}
+
+#[test]
+fn feet_that_hold_on_a_slope_do_not_creep() {
+    // 5 s at friction 0.8 (tan 20 deg = 0.36): no foot ends more than half
+    // a millimetre from where it stood (the solver's creep: 0.1-0.6 mm with
+    // the default settings; 1.6-5.6 mm with one Gauss-Seidel pass, which
+    // this catches), and the world's slip, summed tick by tick (the
+    // centre's jitter and rolling as well), stays within 2 mm.
+    let (_, slid, net) = slip_while_standing(&slope(0.8), 150);
+    assert!(net.iter().all(|&d| d < 0.0006), "feet moved {net:?} m");
+    assert!(slid.iter().all(|&s| s < 0.002), "feet slid {slid:?} m");
+}
+
+#[test]
+fn feet_on_a_slope_too_slippery_to_stand_on_slip_as_far_as_the_body_slides() {
+    // Friction 0.3 < tan 20 deg = 0.36: the robot slides down the ramp,
+    // every foot with it, so each foot's slip is the body's travel. (At 0.2
+    // it slides a metre and a half in the second, and the lightly loaded
+    // middle feet bounce off the ramp for part of it.)
+    let (moved, slid, _) = slip_while_standing(&slope(0.3), 30);
+    assert!(moved > 0.02, "body moved only {moved} m in 1 s");
+    for s in slid {
+        assert!(
+            (s - moved).abs() < 0.2 * moved,
+            "a foot slid {s} m, the body {moved} m ({slid:?})"
+        );
+    }
+}

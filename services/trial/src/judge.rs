@@ -72,6 +72,10 @@ pub struct TrialReport {
     pub lateral_error_m: f64,
     /// Waypoints passed within the tolerance, in order: "k/n".
     pub waypoints_passed: String,
+    /// How far the feet slid on the terrain, all six added up (after the
+    /// settling time), per metre of path: what leg odometry, which takes
+    /// every standing foot for fixed, cannot see.
+    pub foot_slip_mm_per_m: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -103,6 +107,7 @@ pub struct Judge {
     body_contact_ticks: u64,
     min_support_legs: u32,
     peak_femur_torque_nm: f64,
+    foot_slip_m: f64,
     last_tick: Option<u64>,
     /// Simulated time of earlier simulator runs (restarts).
     time_offset_s: f64,
@@ -151,6 +156,7 @@ impl Judge {
             body_contact_ticks: 0,
             min_support_legs: 6,
             peak_femur_torque_nm: 0.0,
+            foot_slip_m: 0.0,
             last_tick: None,
             time_offset_s: 0.0,
             new_run_expected: false,
@@ -242,6 +248,7 @@ impl Judge {
                     f64::from(truth.servo_torque_nm[joint_index(leg, JointKind::Femur)]).abs();
                 self.peak_femur_torque_nm = self.peak_femur_torque_nm.max(torque);
             }
+            self.foot_slip_m += truth.foot_slip_m.iter().map(|&s| f64::from(s)).sum::<f64>();
             self.landings.observe(truth);
             let (mark_t, mark_x, mark_y) =
                 *self
@@ -462,6 +469,11 @@ impl Judge {
             yaw_drift_deg_per_m: self.yaw_drift_deg_per_m(),
             lateral_error_m: self.crossed_lateral_m.unwrap_or_else(|| self.lateral_m()),
             waypoints_passed: self.waypoints_passed(),
+            foot_slip_mm_per_m: if self.path_m > 0.0 {
+                self.foot_slip_m * 1e3 / self.path_m
+            } else {
+                0.0
+            },
         }
     }
 }
@@ -553,7 +565,8 @@ impl GoalJumps {
 }
 
 /// Ground truth of every tick as CSV: time, body pose (roll/pitch/yaw in
-/// degrees), foot contacts and normal forces, femur torques.
+/// degrees), foot contacts and normal forces, femur torques, how far each
+/// foot slid in the tick and where it is (x, y).
 pub struct TruthCsv {
     out: std::io::BufWriter<std::fs::File>,
 }
@@ -567,7 +580,7 @@ impl TruthCsv {
             String::from("tick,time_s,x_m,y_m,z_m,roll_deg,pitch_deg,yaw_deg,body_contact");
         for leg in LegId::ALL {
             header.push_str(&format!(
-                ",{leg}_contact,{leg}_force_n,{leg}_femur_torque_nm"
+                ",{leg}_contact,{leg}_force_n,{leg}_femur_torque_nm,{leg}_slip_mm,{leg}_x_m,{leg}_y_m"
             ));
         }
         writeln!(out, "{header}").map_err(|e| e.to_string())?;
@@ -593,9 +606,11 @@ impl TruthCsv {
             let f = t.foot_force_n[leg.index()];
             let force = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
             let torque = t.servo_torque_nm[joint_index(leg, JointKind::Femur)];
+            let [fx, fy, _] = t.foot_position_m[leg.index()];
             line.push_str(&format!(
-                ",{},{force:.2},{torque:.3}",
-                u8::from(t.foot_contact[leg.index()].get())
+                ",{},{force:.2},{torque:.3},{:.2},{fx:.4},{fy:.4}",
+                u8::from(t.foot_contact[leg.index()].get()),
+                t.foot_slip_m[leg.index()] * 1e3
             ));
         }
         writeln!(self.out, "{line}").map_err(|e| e.to_string())
@@ -691,6 +706,30 @@ mod tests {
         assert!((r.path_m - path).abs() < 1e-6, "{}", r.path_m);
         assert!((r.yaw_drift_deg_per_m - 0.5 / path).abs() < 1e-6);
         assert_eq!(r.waypoints_passed, "0/0");
+    }
+
+    #[test]
+    fn foot_slip_counts_after_the_settling_time_per_metre_of_path() {
+        let mut j = judge(true);
+        // 1 m in 100 ticks of 33 ms; from tick 61 (2.01 s, past the 2 s of
+        // settling) on, LF slides 1 mm every tick and RR 0.5 mm: 40 ticks
+        // of 1.5 mm = 60 mm over 1 m.
+        for tick in 0..=100 {
+            let mut t = at(tick, tick as f64 / 100.0, 0.0, 0.0);
+            t.foot_slip_m[LegId::LF.index()] = 0.001;
+            t.foot_slip_m[LegId::RR.index()] = 0.0005;
+            if t.time_s < SETTLE_S {
+                assert!(t.tick <= 60);
+            }
+            j.observe(&t);
+        }
+        let r = j.report("flat", "adaptive", j.outcome().unwrap(), 1.0);
+        assert!((r.path_m - 1.0).abs() < 1e-9, "{}", r.path_m);
+        assert!(
+            (r.foot_slip_mm_per_m - 40.0 * 1.5).abs() < 1e-3,
+            "{}",
+            r.foot_slip_mm_per_m
+        );
     }
 
     fn turn_course() -> Scenario {

@@ -502,6 +502,12 @@ pub struct SimTruth {
     pub body_contact: Flag,
     /// Any leg link other than a foot touches the terrain.
     pub shin_contact: Flag,
+    /// How far each foot that touched the terrain at both ends of the tick
+    /// moved horizontally in it: its slide (rolling moves the centre a
+    /// twentieth of a millimetre a tick).
+    pub foot_slip_m: [f32; NUM_LEGS],
+    /// Each foot's centre in the world at the end of the tick.
+    pub foot_position_m: [[f32; 3]; NUM_LEGS],
 }
 
 impl SimTruth {
@@ -521,6 +527,8 @@ impl SimTruth {
             foot_contact: [true.into(); NUM_LEGS],
             body_contact: false.into(),
             shin_contact: false.into(),
+            foot_slip_m: [0.0; NUM_LEGS],
+            foot_position_m: [[0.0; 3]; NUM_LEGS],
         }
     }
 }
