@@ -89,13 +89,7 @@ fn each_controller_killed_at_several_moments_and_the_walk_goes_on() {
         resume < RESUME_JUMP_BOUND_RAD,
         "goal jump at resume {resume} rad"
     );
-    // No bar on `min_support_legs` since the judge counts a foot as down
-    // only while the terrain pushes on it (before, a foot within rapier's
-    // 2 cm of speculative contact counted): the adaptive pentapod's middle
-    // feet unload after some body shifts, and at worst 2-3 feet carry the
-    // robot for a few ticks (README, "Support, counted honestly"). That is
-    // a defect of the gait to fix, not a bar to lower to what it does now;
-    // the tilt, body contact and torque bars still hold it.
+    // No bar on `min_support_legs`: see tests/walking.rs.
     assert!(
         report["body_contact_s"].as_f64().unwrap() == 0.0,
         "{report}"

@@ -18,13 +18,7 @@ fn the_operator_steers_the_adaptive_gait_round_a_left_turn_over_rough_ground() {
         report["lateral_error_m"].as_f64().unwrap().abs() < 0.1,
         "{report}"
     );
-    // No bar on `min_support_legs` since the judge counts a foot as down
-    // only while the terrain pushes on it (before, a foot within rapier's
-    // 2 cm of speculative contact counted): the adaptive pentapod's middle
-    // feet unload after some body shifts, and at worst 2-3 feet carry the
-    // robot for a few ticks (README, "Support, counted honestly"). That is
-    // a defect of the gait to fix, not a bar to lower to what it does now;
-    // the tilt, body contact and torque bars still hold it.
+    // No bar on `min_support_legs`: see tests/walking.rs.
     assert!(
         report["peak_femur_torque_frac"].as_f64().unwrap() <= 0.5,
         "{report}"

@@ -122,11 +122,8 @@ fn a_lifted_leg_shows_almost_no_femur_error() {
 
 #[test]
 fn standing_on_a_20_degree_incline_does_not_slide() {
-    // A long 20 deg ramp under the start, its top well above the ground
-    // plane everywhere the robot stands; the default friction.
-    let text = "name = \"slope\"\ngoal_x_m = 9\ntime_limit_s = 10\nfriction = 0.8\n\
-                [[box]]\ncenter_m = [0.0, 0.0, 0.3]\nsize_m = [3.0, 2.0, 0.4]\nrpy_deg = [0.0, -20.0, 0.0]\n";
-    let scenario = Scenario::parse("slope", text).unwrap();
+    // At friction 0.8.
+    let scenario = slope(0.8);
     let robot = RobotModel::default();
     let mut world = World::new(&robot, &scenario, PhysicsSettings::default());
     // Let it settle, then watch it for 5 s.
@@ -144,7 +141,8 @@ fn standing_on_a_20_degree_incline_does_not_slide() {
     assert!((report.total_foot_force_n / report.weight_n - 20f64.to_radians().cos()).abs() < 0.05);
 }
 
-/// A 20 deg ramp of the given friction under the start (as above).
+/// A long 20 deg ramp of the given friction under the start, its top
+/// well above the ground plane everywhere the robot stands.
 fn slope(friction: f64) -> Scenario {
     let text = format!(
         "name = \"slope\"\ngoal_x_m = 9\ntime_limit_s = 10\nfriction = {friction}\n\
