@@ -168,6 +168,7 @@ impl Planner {
         let foot = self.feet[leg.index()];
         landed[leg.index()] = true;
         self.reliefs_since_step[leg.index()] = 0;
+        self.landed_for_stance_load(leg);
         if let Some(z) = expected_z {
             self.chooser.observe_landing(foot.z - z);
         }

@@ -17,6 +17,8 @@
 //! - `swing`: the swing leg up and forward;
 //! - `lowering`: the swing leg down until contact (or its nominal height);
 //! - `body_shift`: waiting for the leveller, then moving the body;
+//! - `stance_load`: a standing foot whose femur shows no load is pressed
+//!   down until it does (while a lone leg swings forward and down);
 //! - `health`: a servo reports a sagging supply or overheating: walking
 //!   stops and the body is lowered onto the ground;
 //! - `resume`: a restarted planner picking up from the goals in force, and
@@ -34,6 +36,7 @@ mod lowering;
 mod pace;
 mod pattern;
 mod resume;
+mod stance_load;
 mod standing;
 mod swing;
 #[cfg(test)]
@@ -333,6 +336,8 @@ pub struct Planner {
     pub steering: command::Steering,
     /// Leg odometry and heading hold (see `heading`).
     pub odometry: heading::Odometry,
+    /// Standing feet felt for load and pressed down (see `stance_load`).
+    stance_load: stance_load::StanceLoad,
 }
 
 impl Planner {
@@ -366,6 +371,7 @@ impl Planner {
             reliefs_since_step: [0; NUM_LEGS],
             steering: command::Steering::new(config.stride_m, config.nominal_step_ticks()),
             odometry: heading::Odometry::new(false),
+            stance_load: stance_load::StanceLoad::default(),
         }
     }
 
@@ -386,6 +392,12 @@ impl Planner {
 
     pub fn steps(&self) -> u64 {
         self.steps
+    }
+
+    /// Standing feet pressed until loaded, and presses given up (see
+    /// `stance_load`).
+    pub fn stance_presses(&self) -> (u64, u64) {
+        (self.stance_load.presses, self.stance_load.presses_given_up)
     }
 
     /// Keeps how far each freshly read femur is short of this planner's
@@ -439,6 +451,7 @@ impl Planner {
             let mode = self.standing_mode();
             return self.output(tick, mode, None);
         }
+        self.feel_stance(state, calibration);
         let step = match self.stage.clone() {
             // Goals are in force: another gait planner was driving the robot
             // (this one was restarted). Pick up where it is.
@@ -571,6 +584,7 @@ impl Planner {
         }
         self.swing = swing;
         self.liftoff = self.feet;
+        self.new_swing_for_stance_load();
         // A new lift: a wait cut short by a rest or a stop counts no more.
         self.lift_wait_ticks = 0;
         let lift = Vector3::new(0.0, 0.0, self.config.lift_m);
@@ -735,18 +749,23 @@ impl Planner {
                 reads.push(joint_index(l, JointKind::Coxa) as u8);
             }
         };
+        // A standing femur felt for load comes next (see `stance_load`).
+        let probe = self.stance_probe_read();
+        reads.extend(probe);
         if swing.len() == 1 && matches!(self.stage, Stage::Up { .. } | Stage::Forward { .. }) {
             // A lone leg in the air has nothing to feel for yet: the spare
             // reads go to leg odometry.
             reads.extend(self.odometry_reads());
-            return reads;
-        }
-        if swing.len() == 1 {
+        } else if swing.len() == 1 {
             rest(&mut reads);
             others(&mut reads);
         } else {
             others(&mut reads);
             rest(&mut reads);
+        }
+        if let Some(probe) = probe {
+            let mut seen = false;
+            reads.retain(|&j| j != probe || !std::mem::replace(&mut seen, true));
         }
         reads
     }

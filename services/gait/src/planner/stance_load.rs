@@ -1,0 +1,344 @@
+//! Standing feet that carry nothing, found by their femurs and pressed
+//! down until they do: the paper's tactile sense applied to the stance.
+//!
+//! Five position-controlled legs on rigid ground are statically
+//! indeterminate. A foot commanded a millimetre high (a unit of goal
+//! rounding, the compliance margin, a foothold taken at a threshold) stands
+//! on nothing, and when a leg lifts, the body tips towards it and the foot
+//! across from it rises. Counted honestly (main f970abf, flat ground, the
+//! nominal world) the pentapod stood on four feet in 21 % of its ticks: LM
+//! carried nothing through all of RM's swing. The femur shows it: in the
+//! same walk read at every tick, stance femurs carrying 2 N or more lagged
+//! their goals by 2-9 units, feet carrying nothing by -3 to 0.
+//!
+//! So while a lone leg swings forward and goes down (the standing legs
+//! still in the body frame, so that their error is load and not lag), a
+//! standing femur is read in the spare slot of the read list, the feet
+//! farthest from the swing foot first. A foot read unloaded is lowered by
+//! `PRESS_STEP_M` at each fresh reading that still shows it unloaded, read
+//! every tick meanwhile, until its femur shows load or it has gone
+//! `MAX_PRESS_M` down since it landed. The leveller fits its plane through
+//! the pressed footholds after the next landing.
+
+use super::pattern::{Pattern, members};
+use super::{Planner, Stage};
+use hexapod_ipc::messages::{ContactCalibration, ServoState};
+use hexapod_model::kinematics::JointKind;
+use hexapod_model::legs::{LegId, NUM_LEGS, joint_index};
+use nalgebra::Vector3;
+
+/// A standing femur whose error is at most this share of its leg's error
+/// in the default stance carries (next to) nothing: 0 units or less at the
+/// PhantomX's 2.5-3.25 (where 0 N feet read -3 to 0 and 1-2 N feet 1-3).
+pub(super) const UNLOADED_SHARE: f64 = 0.25;
+
+/// Pressing stops once the error is this share of the default stance's
+/// (2 units at the PhantomX's): the foot carries about a newton.
+pub(super) const LOADED_SHARE: f64 = 0.5;
+
+/// Lowering per fresh unloaded reading: about 2 units of femur at the
+/// stance, under the 3 units of a loaded femur, so one step loads a foot
+/// that was just clear of the ground without stalling it.
+pub(super) const PRESS_STEP_M: f64 = 0.001;
+
+/// The most a foot is pressed down between two of its landings: a foot
+/// that has not felt the ground in a centimetre has none under it (an edge,
+/// a hole), and pressing on would only tip the body.
+pub(super) const MAX_PRESS_M: f64 = 0.01;
+
+/// Whose load is being watched, and how far each foot has been pressed.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub(super) struct StanceLoad {
+    /// The foot being pressed (its femur is read every tick).
+    pub pressing: Option<LegId>,
+    /// Pressed since each leg's last landing, metres.
+    pub pressed_m: [f64; NUM_LEGS],
+    /// Tick of the last press step's command: a reading under older goals
+    /// (the bus applies a command a tick late at 16 ms) has not felt it.
+    pub pressed_at_tick: u64,
+    /// Standing femurs read during this swing (each gets its turn).
+    pub probed: [bool; NUM_LEGS],
+    /// Feet pressed until loaded, and presses given up at `MAX_PRESS_M`
+    /// or out of reach (for the log).
+    pub presses: u64,
+    pub presses_given_up: u64,
+}
+
+impl Planner {
+    /// Whether this tick's stage lets the standing feet be felt: a sensing
+    /// pentapod with a lone leg swinging forward or going down.
+    fn stance_is_felt(&self) -> bool {
+        self.senses()
+            && self.to_stance.is_none()
+            && self.pattern == Pattern::Pentapod
+            && members(&self.swing).count() == 1
+            && matches!(self.stage, Stage::Forward { .. } | Stage::Down { .. })
+    }
+
+    /// The standing femur to read in the spare slot this tick: the foot
+    /// being pressed, else (swinging forward) the next one not read yet
+    /// this swing, farthest from the swing foot first.
+    pub(super) fn stance_probe_read(&self) -> Option<u8> {
+        if !self.stance_is_felt() {
+            return None;
+        }
+        let femur = |l: LegId| joint_index(l, JointKind::Femur) as u8;
+        if let Some(leg) = self.stance_load.pressing {
+            return Some(femur(leg));
+        }
+        if !matches!(self.stage, Stage::Forward { .. }) {
+            return None;
+        }
+        let swing_foot = members(&self.swing).next().map(|l| self.feet[l.index()])?;
+        let distance = |l: &LegId| horizontal_distance(&self.feet[l.index()], &swing_foot);
+        LegId::ALL
+            .into_iter()
+            .filter(|l| !self.swing[l.index()] && !self.stance_load.probed[l.index()])
+            .max_by(|a, b| distance(a).total_cmp(&distance(b)))
+            .map(femur)
+    }
+
+    /// Reads the standing femurs of this tick's state: presses an unloaded
+    /// foot one step, or ends its press. Called before the stage runs.
+    pub(super) fn feel_stance(
+        &mut self,
+        state: &ServoState,
+        calibration: Option<&ContactCalibration>,
+    ) {
+        if !self.stance_is_felt() {
+            self.stance_load.pressing = None;
+            return;
+        }
+        let Some(calibration) = calibration else {
+            return;
+        };
+        let swing = self.swing;
+        for leg in LegId::ALL.into_iter().filter(|l| !swing[l.index()]) {
+            let i = leg.index();
+            let femur = state.servos[joint_index(leg, JointKind::Femur)];
+            if !femur.fresh.get() {
+                continue;
+            }
+            self.stance_load.probed[i] = true;
+            let error = f64::from(femur.error_units());
+            let default = f64::from(calibration.default_error_units[i]).max(1.0);
+            let pressing = self.stance_load.pressing == Some(leg);
+            if pressing && state.command_tick < self.stance_load.pressed_at_tick {
+                continue;
+            }
+            if pressing && error >= LOADED_SHARE * default {
+                self.stance_load.pressing = None;
+                self.stance_load.presses += 1;
+                continue;
+            }
+            let unloaded = error <= UNLOADED_SHARE * default;
+            // A foot given up on waits for its next landing.
+            let free = self.stance_load.pressing.is_none()
+                && self.stance_load.pressed_m[i] + PRESS_STEP_M <= MAX_PRESS_M + 1e-9;
+            if (pressing || (unloaded && free)) && error < LOADED_SHARE * default {
+                self.press(leg, state.tick);
+            }
+        }
+    }
+
+    /// Lowers `leg`'s foot a press step, or gives up on it.
+    fn press(&mut self, leg: LegId, tick: u64) {
+        let i = leg.index();
+        let foot = self.feet[i];
+        let next = foot - Vector3::new(0.0, 0.0, PRESS_STEP_M);
+        let floor = self.stance[i].z - self.config.max_depth_m;
+        let within = self.stance_load.pressed_m[i] + PRESS_STEP_M <= MAX_PRESS_M + 1e-9
+            && next.z >= floor
+            && self.robot.leg_geometry(leg).inverse(&next).is_ok();
+        if within {
+            self.feet[i] = next;
+            self.stance_load.pressed_m[i] += PRESS_STEP_M;
+            self.stance_load.pressing = Some(leg);
+            self.stance_load.pressed_at_tick = tick;
+        } else {
+            self.stance_load.pressing = None;
+            self.stance_load.presses_given_up += 1;
+        }
+    }
+
+    /// A new swing: every standing femur gets its turn again.
+    pub(super) fn new_swing_for_stance_load(&mut self) {
+        self.stance_load.probed = [false; NUM_LEGS];
+        self.stance_load.pressing = None;
+    }
+
+    /// `leg` has landed: its foot may be pressed afresh.
+    pub(super) fn landed_for_stance_load(&mut self, leg: LegId) {
+        self.stance_load.pressed_m[leg.index()] = 0.0;
+    }
+}
+
+fn horizontal_distance(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    (a.xy() - b.xy()).norm()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_support::*;
+    use super::super::*;
+    use super::*;
+
+    /// A calibrated adaptive planner with LF swinging forward.
+    fn swinging_forward() -> Planner {
+        let robot = RobotModel::default();
+        let mut p = Planner::new(robot, GaitConfig::new(GaitKind::Adaptive));
+        p.swing = pattern::set_of(&[LegId::LF]);
+        p.stage = Stage::Forward {
+            from: p.feet,
+            ticks: 4,
+            done: 0,
+        };
+        p
+    }
+
+    /// A state at the planner's feet with `errors` on the femurs read.
+    fn femurs_read(p: &Planner, errors: &[(LegId, i32)]) -> ServoState {
+        let robot = RobotModel::default();
+        let mut angles = [0.0; NUM_JOINTS];
+        for leg in LegId::ALL {
+            let a = robot
+                .leg_geometry(leg)
+                .inverse(&p.feet[leg.index()])
+                .unwrap();
+            angles[leg.index() * 3..leg.index() * 3 + 3].copy_from_slice(&a);
+        }
+        let mut s = state_with(p.stance_load.pressed_at_tick + 1, &angles);
+        s.command_tick = s.tick - 1;
+        for servo in s.servos.iter_mut() {
+            servo.fresh = false.into();
+        }
+        for &(leg, error) in errors {
+            let femur = &mut s.servos[joint_index(leg, JointKind::Femur)];
+            femur.present_units = (i32::from(femur.goal_units) - error) as u16;
+            femur.fresh = true.into();
+        }
+        s
+    }
+
+    #[test]
+    fn the_spare_read_goes_to_the_standing_foot_farthest_from_the_swing_foot() {
+        let mut p = swinging_forward();
+        // From LF, RR is farthest (the diagonal), then RM.
+        assert_eq!(
+            p.stance_probe_read(),
+            Some(joint_index(LegId::RR, JointKind::Femur) as u8)
+        );
+        p.feel_stance(&femurs_read(&p, &[(LegId::RR, 3)]), Some(&calibration()));
+        assert_eq!(
+            p.stance_probe_read(),
+            Some(joint_index(LegId::RM, JointKind::Femur) as u8)
+        );
+        // Going down, no new probes: only a foot being pressed is read.
+        p.stage = Stage::Down {
+            since_tick: 0,
+            landed: [false; NUM_LEGS],
+        };
+        assert_eq!(p.stance_probe_read(), None);
+        // And the list puts it right after the swing femur.
+        p.stance_load.pressing = Some(LegId::RM);
+        assert_eq!(
+            p.swing_reads()[..2],
+            [
+                joint_index(LegId::LF, JointKind::Femur) as u8,
+                joint_index(LegId::RM, JointKind::Femur) as u8
+            ]
+        );
+    }
+
+    #[test]
+    fn an_unloaded_standing_foot_goes_down_a_step_per_reading_until_its_femur_shows_load() {
+        let mut p = swinging_forward();
+        let rr = LegId::RR.index();
+        let z0 = p.feet[rr].z;
+        // Calibrated at 2 units: 0.5 or less is unloaded, 1 or more loaded.
+        p.feel_stance(&femurs_read(&p, &[(LegId::RR, 0)]), Some(&calibration()));
+        assert_eq!(p.stance_load.pressing, Some(LegId::RR));
+        assert!((p.feet[rr].z - (z0 - PRESS_STEP_M)).abs() < 1e-12);
+        // Not read this tick, or read under goals older than the press:
+        // it waits.
+        p.feel_stance(&femurs_read(&p, &[]), Some(&calibration()));
+        let mut stale = femurs_read(&p, &[(LegId::RR, 0)]);
+        stale.command_tick = p.stance_load.pressed_at_tick - 1;
+        p.feel_stance(&stale, Some(&calibration()));
+        assert!((p.feet[rr].z - (z0 - PRESS_STEP_M)).abs() < 1e-12);
+        // Still light: another step (being pressed, under the loaded share).
+        p.feel_stance(&femurs_read(&p, &[(LegId::RR, 0)]), Some(&calibration()));
+        assert!((p.feet[rr].z - (z0 - 2.0 * PRESS_STEP_M)).abs() < 1e-12);
+        // Loaded: the press ends where it is.
+        p.feel_stance(&femurs_read(&p, &[(LegId::RR, 1)]), Some(&calibration()));
+        assert_eq!(p.stance_load.pressing, None);
+        assert_eq!(p.stance_load.presses, 1);
+        assert!((p.feet[rr].z - (z0 - 2.0 * PRESS_STEP_M)).abs() < 1e-12);
+        // A loaded foot read later is left alone; the swing leg never pressed.
+        p.feel_stance(
+            &femurs_read(&p, &[(LegId::RR, 3), (LegId::LF, -20)]),
+            Some(&calibration()),
+        );
+        assert_eq!(p.stance_load.pressing, None);
+        assert!((p.feet[LegId::LF.index()].z - p.stance[0].z).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_foot_that_finds_no_ground_within_a_centimetre_is_given_up() {
+        let mut p = swinging_forward();
+        let rr = LegId::RR.index();
+        let z0 = p.feet[rr].z;
+        for _ in 0..20 {
+            p.feel_stance(&femurs_read(&p, &[(LegId::RR, -2)]), Some(&calibration()));
+        }
+        assert!((p.feet[rr].z - (z0 - MAX_PRESS_M)).abs() < 1e-9);
+        assert_eq!(p.stance_load.presses_given_up, 1);
+        // Landing again lets it be pressed afresh.
+        p.landed_for_stance_load(LegId::RR);
+        assert_eq!(p.stance_load.pressed_m[rr], 0.0);
+    }
+
+    #[test]
+    fn only_one_foot_is_pressed_at_a_time_and_none_by_the_open_loop_gait() {
+        let mut p = swinging_forward();
+        p.feel_stance(
+            &femurs_read(&p, &[(LegId::RR, 0), (LegId::RM, 0)]),
+            Some(&calibration()),
+        );
+        let pressed: Vec<LegId> = LegId::ALL
+            .into_iter()
+            .filter(|l| p.stance_load.pressed_m[l.index()] > 0.0)
+            .collect();
+        assert_eq!(pressed.len(), 1);
+        // Lifting (the standing legs carry the body shift): no pressing.
+        p.stage = Stage::Up {
+            from: p.feet,
+            ticks: 3,
+            done: 0,
+            carry: None,
+        };
+        assert_eq!(p.stance_probe_read(), None);
+        let feet = p.feet;
+        p.feel_stance(
+            &femurs_read(&p, &[(LegId::RM, 0), (LegId::RR, 0)]),
+            Some(&calibration()),
+        );
+        assert_eq!(p.feet, feet);
+
+        let robot = RobotModel::default();
+        let mut regular = Planner::new(robot, GaitConfig::new(GaitKind::Regular));
+        regular.swing = pattern::set_of(&[LegId::LF]);
+        regular.stage = Stage::Forward {
+            from: regular.feet,
+            ticks: 4,
+            done: 0,
+        };
+        let z0 = regular.feet[LegId::RR.index()].z;
+        regular.feel_stance(
+            &femurs_read(&regular, &[(LegId::RR, 0)]),
+            Some(&calibration()),
+        );
+        assert_eq!(regular.stance_probe_read(), None);
+        assert_eq!(regular.feet[LegId::RR.index()].z, z0);
+    }
+}
