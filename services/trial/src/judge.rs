@@ -39,6 +39,10 @@ pub struct TrialReport {
     pub max_tilt_deg: f64,
     pub body_contact_s: f64,
     pub min_support_legs: u32,
+    /// Ticks after the settling time by the number of feet down in them
+    /// (index 0-6): how long the robot stood on how many feet, where
+    /// `min_support_legs` gives only the worst moment.
+    pub ticks_by_feet_down: [u32; 7],
     pub peak_femur_torque_frac: f64,
     /// Largest change of any joint goal between consecutive commands.
     pub max_goal_jump_rad: f64,
@@ -106,6 +110,7 @@ pub struct Judge {
     max_tilt_deg: f64,
     body_contact_ticks: u64,
     min_support_legs: u32,
+    ticks_by_feet_down: [u32; 7],
     peak_femur_torque_nm: f64,
     foot_slip_m: f64,
     last_tick: Option<u64>,
@@ -155,6 +160,7 @@ impl Judge {
             max_tilt_deg: 0.0,
             body_contact_ticks: 0,
             min_support_legs: 6,
+            ticks_by_feet_down: [0; 7],
             peak_femur_torque_nm: 0.0,
             foot_slip_m: 0.0,
             last_tick: None,
@@ -243,6 +249,7 @@ impl Judge {
             // (Per simulator run: a restarted robot stands up again.)
             let support = truth.foot_contact.iter().filter(|&&c| c.get()).count() as u32;
             self.min_support_legs = self.min_support_legs.min(support);
+            self.ticks_by_feet_down[support as usize] += 1;
             for leg in LegId::ALL {
                 let torque =
                     f64::from(truth.servo_torque_nm[joint_index(leg, JointKind::Femur)]).abs();
@@ -451,6 +458,7 @@ impl Judge {
             max_tilt_deg: self.max_tilt_deg,
             body_contact_s: self.body_contact_s(),
             min_support_legs: self.min_support_legs,
+            ticks_by_feet_down: self.ticks_by_feet_down,
             peak_femur_torque_frac: self.peak_femur_torque_nm / self.stall_torque_nm,
             max_goal_jump_rad: 0.0,
             max_resume_jump_rad: 0.0,
@@ -730,6 +738,32 @@ mod tests {
             "{}",
             r.foot_slip_mm_per_m
         );
+    }
+
+    #[test]
+    fn ticks_are_counted_by_feet_down_after_the_settling_time() {
+        let mut j = judge(true);
+        // Ticks 61-100 (40 past the settling): six feet down, but RM in
+        // the air on every fourth and RM and LM on every tenth.
+        for tick in 0..=100u64 {
+            let mut t = at(tick, tick as f64 / 100.0, 0.0, 0.0);
+            for c in t.foot_contact.iter_mut() {
+                *c = true.into();
+            }
+            if tick % 4 == 0 {
+                t.foot_contact[LegId::RM.index()] = false.into();
+            }
+            if tick % 10 == 0 {
+                t.foot_contact[LegId::RM.index()] = false.into();
+                t.foot_contact[LegId::LM.index()] = false.into();
+            }
+            j.observe(&t);
+        }
+        let r = j.report("flat", "adaptive", j.outcome().unwrap(), 1.0);
+        // Of 61..=100: multiples of 10: 70, 80, 90, 100 (4 feet); of 4 but
+        // not 10: 64, 68, 72, 76, 84, 88, 92, 96 (5 feet); 28 more ticks.
+        assert_eq!(r.ticks_by_feet_down, [0, 0, 0, 0, 4, 8, 28]);
+        assert_eq!(r.min_support_legs, 4);
     }
 
     fn turn_course() -> Scenario {

@@ -11,10 +11,15 @@
 //! same walk read at every tick, stance femurs carrying 2 N or more lagged
 //! their goals by 2-9 units, feet carrying nothing by -3 to 0.
 //!
-//! So while a lone leg swings forward and goes down (the standing legs
-//! still in the body frame, so that their error is load and not lag), a
-//! standing femur is read in the spare slot of the read list, the feet
-//! farthest from the swing foot first. A foot read unloaded is lowered by
+//! So while a lone leg lifts, swings forward and goes down, a standing
+//! femur is read in the spare slot of the read list, the feet farthest
+//! from the swing foot first. Swinging forward and down the standing legs
+//! hold still in the body frame, and their error is load. Lifting, they
+//! carry the last landing's body shift (the pentapod's lift starts as the
+//! body moves): a femur whose goal moved is judged with the lag that step
+//! may leave, and a press goes into the feet the shift holds in the world.
+//! (Lifting is when it counts: in the nominal flat walk LM lost its load
+//! at RM's lift-off and stood on nothing for its first five ticks.) A foot read unloaded is lowered by
 //! `PRESS_STEP_M` at each fresh reading that still shows it unloaded, read
 //! every tick meanwhile, until its femur shows load or it has gone
 //! `MAX_PRESS_M` down since it landed. The leveller fits its plane through
@@ -28,12 +33,15 @@ use hexapod_model::legs::{LegId, NUM_LEGS, joint_index};
 use nalgebra::Vector3;
 
 /// A standing femur whose error is at most this share of its leg's error
-/// in the default stance carries (next to) nothing: 0 units or less at the
-/// PhantomX's 2.5-3.25 (where 0 N feet read -3 to 0 and 1-2 N feet 1-3).
-pub(super) const UNLOADED_SHARE: f64 = 0.25;
+/// in the default stance carries (next to) nothing: 1 unit or less at the
+/// PhantomX's 2.5-3.25. Read at every tick on flat ground, 0 N feet read
+/// -3 to 0 and 0-1 N feet mostly 1-2; on the blocks, a fifth of the
+/// readings of feet carrying nothing were 1 (0.25, which stopped at 0,
+/// missed them).
+pub(super) const UNLOADED_SHARE: f64 = 0.4;
 
 /// Pressing stops once the error is this share of the default stance's
-/// (2 units at the PhantomX's): the foot carries about a newton.
+/// (2 units at the PhantomX's): the foot carries a newton or more.
 pub(super) const LOADED_SHARE: f64 = 0.5;
 
 /// Lowering per fresh unloaded reading: about 2 units of femur at the
@@ -53,6 +61,8 @@ pub(super) struct StanceLoad {
     pub pressing: Option<LegId>,
     /// Pressed since each leg's last landing, metres.
     pub pressed_m: [f64; NUM_LEGS],
+    /// Each femur's goal in force at the last tick (how far it moved).
+    pub femur_goal_units: [Option<u16>; NUM_LEGS],
     /// Tick of the last press step's command: a reading under older goals
     /// (the bus applies a command a tick late at 16 ms) has not felt it.
     pub pressed_at_tick: u64,
@@ -72,12 +82,16 @@ impl Planner {
             && self.to_stance.is_none()
             && self.pattern == Pattern::Pentapod
             && members(&self.swing).count() == 1
-            && matches!(self.stage, Stage::Forward { .. } | Stage::Down { .. })
+            && matches!(
+                self.stage,
+                Stage::Up { .. } | Stage::Forward { .. } | Stage::Down { .. }
+            )
     }
 
     /// The standing femur to read in the spare slot this tick: the foot
-    /// being pressed, else (swinging forward) the next one not read yet
-    /// this swing, farthest from the swing foot first.
+    /// being pressed, else the next one not read yet this swing, farthest
+    /// from the swing foot first (going down it takes the swing tibia's
+    /// slot: the tibia's reading only places the foot for the log).
     pub(super) fn stance_probe_read(&self) -> Option<u8> {
         if !self.stance_is_felt() {
             return None;
@@ -85,9 +99,6 @@ impl Planner {
         let femur = |l: LegId| joint_index(l, JointKind::Femur) as u8;
         if let Some(leg) = self.stance_load.pressing {
             return Some(femur(leg));
-        }
-        if !matches!(self.stage, Stage::Forward { .. }) {
-            return None;
         }
         let swing_foot = members(&self.swing).next().map(|l| self.feet[l.index()])?;
         let distance = |l: &LegId| horizontal_distance(&self.feet[l.index()], &swing_foot);
@@ -105,6 +116,11 @@ impl Planner {
         state: &ServoState,
         calibration: Option<&ContactCalibration>,
     ) {
+        let previous_goals = self.stance_load.femur_goal_units;
+        for leg in LegId::ALL {
+            let femur = state.servos[joint_index(leg, JointKind::Femur)];
+            self.stance_load.femur_goal_units[leg.index()] = Some(femur.goal_units);
+        }
         if !self.stance_is_felt() {
             self.stance_load.pressing = None;
             return;
@@ -121,21 +137,31 @@ impl Planner {
             }
             self.stance_load.probed[i] = true;
             let error = f64::from(femur.error_units());
+            // Lifting, the standing legs carry the last landing's body
+            // shift: a femur whose goal moved this tick may lag it by as
+            // much, and its error reads up to that much too low going one
+            // way, too high the other. (Swinging forward and down they
+            // hold still but for their own presses of a unit or two.)
+            let lifting = matches!(self.stage, Stage::Up { .. });
+            let goal_step = previous_goals[i]
+                .filter(|_| lifting)
+                .map_or(0.0, |g| f64::from(femur.goal_units) - f64::from(g));
+            let (reads_low_by, reads_high_by) = ((-goal_step).max(0.0), goal_step.max(0.0));
             let default = f64::from(calibration.default_error_units[i]).max(1.0);
             let pressing = self.stance_load.pressing == Some(leg);
             if pressing && state.command_tick < self.stance_load.pressed_at_tick {
                 continue;
             }
-            if pressing && error >= LOADED_SHARE * default {
+            if pressing && error - reads_high_by >= LOADED_SHARE * default {
                 self.stance_load.pressing = None;
                 self.stance_load.presses += 1;
                 continue;
             }
-            let unloaded = error <= UNLOADED_SHARE * default;
+            let unloaded = error + reads_low_by <= UNLOADED_SHARE * default;
             // A foot given up on waits for its next landing.
             let free = self.stance_load.pressing.is_none()
                 && self.stance_load.pressed_m[i] + PRESS_STEP_M <= MAX_PRESS_M + 1e-9;
-            if (pressing || (unloaded && free)) && error < LOADED_SHARE * default {
+            if (pressing || (unloaded && free)) && error + reads_low_by < LOADED_SHARE * default {
                 self.press(leg, state.tick);
             }
         }
@@ -152,6 +178,11 @@ impl Planner {
             && self.robot.leg_geometry(leg).inverse(&next).is_ok();
         if within {
             self.feet[i] = next;
+            // Lifting, the standing feet follow the carried shift: the
+            // press goes into the feet it holds in the world.
+            if let Stage::Up { carry: Some(c), .. } = &mut self.stage {
+                c.feet[i].z -= PRESS_STEP_M;
+            }
             self.stance_load.pressed_m[i] += PRESS_STEP_M;
             self.stance_load.pressing = Some(leg);
             self.stance_load.pressed_at_tick = tick;
@@ -233,13 +264,16 @@ mod tests {
             p.stance_probe_read(),
             Some(joint_index(LegId::RM, JointKind::Femur) as u8)
         );
-        // Going down, no new probes: only a foot being pressed is read.
+        // Going down, the probes go on where they were.
         p.stage = Stage::Down {
             since_tick: 0,
             landed: [false; NUM_LEGS],
         };
-        assert_eq!(p.stance_probe_read(), None);
-        // And the list puts it right after the swing femur.
+        assert_eq!(
+            p.stance_probe_read(),
+            Some(joint_index(LegId::RM, JointKind::Femur) as u8)
+        );
+        // A foot being pressed is read right after the swing femur.
         p.stance_load.pressing = Some(LegId::RM);
         assert_eq!(
             p.swing_reads()[..2],
@@ -255,7 +289,7 @@ mod tests {
         let mut p = swinging_forward();
         let rr = LegId::RR.index();
         let z0 = p.feet[rr].z;
-        // Calibrated at 2 units: 0.5 or less is unloaded, 1 or more loaded.
+        // Calibrated at 2 units: 0.8 or less is unloaded, 1 or more loaded.
         p.feel_stance(&femurs_read(&p, &[(LegId::RR, 0)]), Some(&calibration()));
         assert_eq!(p.stance_load.pressing, Some(LegId::RR));
         assert!((p.feet[rr].z - (z0 - PRESS_STEP_M)).abs() < 1e-12);
@@ -310,21 +344,54 @@ mod tests {
             .filter(|l| p.stance_load.pressed_m[l.index()] > 0.0)
             .collect();
         assert_eq!(pressed.len(), 1);
-        // Lifting (the standing legs carry the body shift): no pressing.
+    }
+
+    #[test]
+    fn lifting_a_femur_the_body_shift_moves_is_judged_with_its_lag_and_pressed_in_the_shift() {
+        let mut p = swinging_forward();
+        let rm = LegId::RM.index();
+        let carry = CarriedShift {
+            feet: p.feet,
+            rotation: UnitQuaternion::identity(),
+            origin: Vector3::new(0.01, 0.0, 0.0),
+            ticks: 4,
+            lift_delay: 0,
+            stopped: false,
+        };
         p.stage = Stage::Up {
             from: p.feet,
-            ticks: 3,
-            done: 0,
-            carry: None,
+            ticks: 4,
+            done: 1,
+            carry: Some(Box::new(carry)),
         };
-        assert_eq!(p.stance_probe_read(), None);
+        assert!(p.stance_probe_read().is_some());
+        let mut before = femurs_read(&p, &[]);
+        p.feel_stance(&before, Some(&calibration()));
+        // RM's goal stepped 3 units down since: a reading of 0 may be 3
+        // units of lag on a loaded femur, and it is left alone.
+        let femur = joint_index(LegId::RM, JointKind::Femur);
+        let mut moved = femurs_read(&p, &[(LegId::RM, 0)]);
+        moved.servos[femur].goal_units = before.servos[femur].goal_units - 3;
+        moved.servos[femur].present_units = moved.servos[femur].goal_units;
         let feet = p.feet;
-        p.feel_stance(
-            &femurs_read(&p, &[(LegId::RM, 0), (LegId::RR, 0)]),
-            Some(&calibration()),
-        );
+        p.feel_stance(&moved, Some(&calibration()));
         assert_eq!(p.feet, feet);
+        // Read -3 at the same goal step: unloaded however it lagged. The
+        // press goes into the feet the shift holds, too.
+        before.servos[femur].goal_units = moved.servos[femur].goal_units;
+        p.feel_stance(&before, Some(&calibration()));
+        moved.servos[femur].goal_units -= 3;
+        moved.servos[femur].present_units = moved.servos[femur].goal_units + 3;
+        p.feel_stance(&moved, Some(&calibration()));
+        assert!((p.feet[rm].z - (feet[rm].z - PRESS_STEP_M)).abs() < 1e-12);
+        let Stage::Up { carry: Some(c), .. } = &p.stage else {
+            panic!("still lifting");
+        };
+        assert!((c.feet[rm].z - (feet[rm].z - PRESS_STEP_M)).abs() < 1e-12);
+    }
 
+    #[test]
+    fn the_open_loop_gait_presses_no_foot() {
         let robot = RobotModel::default();
         let mut regular = Planner::new(robot, GaitConfig::new(GaitKind::Regular));
         regular.swing = pattern::set_of(&[LegId::LF]);
