@@ -14,13 +14,13 @@ fn trial_with(scenario_toml: &str, gait: &str, extra: &[&str]) -> serde_json::Va
 
 fn assert_walked_safely(report: &serde_json::Value) {
     assert_eq!(report["success"], true, "{report}");
-    // No bar on `min_support_legs` since the judge counts a foot as down
-    // only while the terrain pushes on it (before, a foot within rapier's
-    // 2 cm of speculative contact counted): the adaptive pentapod's middle
-    // feet unload after some body shifts, and at worst 2-3 feet carry the
-    // robot for a few ticks (README, "Support, counted honestly"). That is
-    // a defect of the gait to fix, not a bar to lower to what it does now;
-    // the tilt, body contact and torque bars still hold it.
+    // No bar on `min_support_legs` on uneven ground since the judge counts
+    // a foot as down only while the terrain pushes on it (before, a foot
+    // within rapier's 2 cm of speculative contact counted): at worst 2-3
+    // feet carry the robot for a few ticks there (README, "Support, counted
+    // honestly"). On flat ground the standing feet are felt for load and
+    // pressed down (`stance_load`), and `assert_stood_on_five_feet` holds
+    // them; the tilt, body contact and torque bars hold every trial.
     assert!(
         report["peak_femur_torque_frac"].as_f64().unwrap() < 0.6,
         "{report}"
@@ -32,6 +32,27 @@ fn assert_walked_safely(report: &serde_json::Value) {
     );
 }
 
+/// Fewer than five feet down in at most `share` of the ticks, four at the
+/// fewest: the pentapod's support, one foot in the air at a time.
+fn assert_stood_on_five_feet(report: &serde_json::Value, share: f64) {
+    let by_feet: Vec<u64> = report["ticks_by_feet_down"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_u64().unwrap())
+        .collect();
+    let below_five: u64 = by_feet[..5].iter().sum();
+    let all: u64 = by_feet.iter().sum();
+    assert!(
+        (below_five as f64) <= share * all as f64,
+        "{below_five} of {all} ticks below five feet: {report}"
+    );
+    assert!(
+        report["min_support_legs"].as_u64().unwrap() >= 4,
+        "{report}"
+    );
+}
+
 #[test]
 fn adaptive_gait_walks_on_flat_ground() {
     let report = trial(
@@ -39,6 +60,10 @@ fn adaptive_gait_walks_on_flat_ground() {
         "adaptive",
     );
     assert_walked_safely(&report);
+    // Measured (main, this commit): 3 % of the ticks of the flat built-in
+    // below five feet; before the standing feet were felt, 21 % (LM
+    // carried nothing through RM's swings).
+    assert_stood_on_five_feet(&report, 0.1);
 }
 
 #[test]

@@ -150,7 +150,7 @@ fn command(args: &RunArgs) -> String {
     line
 }
 
-pub const CSV_HEADER: &str = "scenario,gait,seed,substeps,solver_iterations,success,reason,distance_m,sim_time_s,wall_time_s,realtime_factor,speed_m_per_s,max_tilt_deg,body_contact_s,min_support_legs,peak_femur_torque_frac,landings,landing_p95_femur_torque_frac,landing_max_femur_torque_frac,fell,stuck,overload_shutdowns,missed_ticks,landing_torques_frac,rerun";
+pub const CSV_HEADER: &str = "scenario,gait,seed,substeps,solver_iterations,success,reason,distance_m,sim_time_s,wall_time_s,realtime_factor,speed_m_per_s,max_tilt_deg,body_contact_s,min_support_legs,ticks_by_feet_down,peak_femur_torque_frac,landings,landing_p95_femur_torque_frac,landing_max_femur_torque_frac,fell,stuck,overload_shutdowns,missed_ticks,landing_torques_frac,rerun";
 
 /// A CSV field, quoted when it holds a comma, a quote or a line break.
 fn field(text: &str) -> String {
@@ -184,6 +184,7 @@ pub fn csv_row(r: &TrialReport, args: &RunArgs) -> String {
         format!("{:.2}", r.max_tilt_deg),
         format!("{:.2}", r.body_contact_s),
         r.min_support_legs.to_string(),
+        r.ticks_by_feet_down.map(|n| n.to_string()).join(";"),
         format!("{:.3}", r.peak_femur_torque_frac),
         r.landings.to_string(),
         format!("{:.3}", r.landing_p95_femur_torque_frac),
@@ -230,6 +231,10 @@ pub struct Row {
     speed_m_per_s: f64,
     realtime_factor: f64,
     body_contact_s: f64,
+    min_support_legs: u32,
+    /// Ticks by feet down (0-6); `None` in rows written before the column
+    /// was (left empty there).
+    ticks_by_feet_down: Option<[u64; 7]>,
     fell: bool,
     stuck: bool,
     overload_shutdowns: u32,
@@ -281,6 +286,20 @@ fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
                 .map_err(|e| bad("landing_torques_frac", &e))
         })
         .collect::<Result<_, _>>()?;
+    let by_feet = get("ticks_by_feet_down");
+    let ticks_by_feet_down = if by_feet.is_empty() {
+        None
+    } else {
+        let counts = by_feet
+            .split(';')
+            .map(|n| n.parse::<u64>().map_err(|e| bad("ticks_by_feet_down", &e)))
+            .collect::<Result<Vec<u64>, _>>()?;
+        Some(
+            counts
+                .try_into()
+                .map_err(|_| bad("ticks_by_feet_down", &"not 7 counts"))?,
+        )
+    };
     Ok(Row {
         scenario: get("scenario").to_string(),
         gait: get("gait").to_string(),
@@ -290,6 +309,10 @@ fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
         speed_m_per_s: num("speed_m_per_s")?,
         realtime_factor: num("realtime_factor")?,
         body_contact_s: num("body_contact_s")?,
+        min_support_legs: get("min_support_legs")
+            .parse()
+            .map_err(|e| bad("min_support_legs", &e))?,
+        ticks_by_feet_down,
         fell: flag("fell")?,
         stuck: flag("stuck")?,
         overload_shutdowns: get("overload_shutdowns")
@@ -354,7 +377,7 @@ pub fn table(rows: &[Row]) -> String {
             .push(r);
     }
     let mut out = String::from(
-        "| scenario | gait | steps/tick (x solver iterations) | trials | success | 95 % interval | median speed cm/s | landings | landing femur torque p95 / max (of stall) | falls | body contact | stuck | overload shutdowns | median real-time factor |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | gait | steps/tick (x solver iterations) | trials | success | 95 % interval | median speed cm/s | landings | landing femur torque p95 / max (of stall) | ticks below five feet / fewest feet | falls | body contact | stuck | overload shutdowns | median real-time factor |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for ((_, scenario, gait, steps), group) in groups {
         let n = group.len() as u64;
@@ -370,8 +393,9 @@ pub fn table(rows: &[Row]) -> String {
         let max = crate::landing::quantile(&torques, 1.0).unwrap_or(f64::NAN);
         let count = |f: &dyn Fn(&Row) -> bool| group.iter().filter(|r| f(r)).count();
         let shutdowns: u32 = group.iter().map(|r| r.overload_shutdowns).sum();
+        let support = support_cell(&group);
         out.push_str(&format!(
-            "| {scenario} | {gait} | {steps} | {n} | {successes}/{n} ({:.0} %) | {:.0}-{:.0} % | {:.2} | {} | {p95:.2} / {max:.2} | {} | {} | {} | {shutdowns} in {} trials | {:.1}x |\n",
+            "| {scenario} | {gait} | {steps} | {n} | {successes}/{n} ({:.0} %) | {:.0}-{:.0} % | {:.2} | {} | {p95:.2} / {max:.2} | {support} | {} | {} | {} | {shutdowns} in {} trials | {:.1}x |\n",
             100.0 * successes as f64 / n as f64,
             100.0 * lo,
             100.0 * hi,
@@ -385,6 +409,20 @@ pub fn table(rows: &[Row]) -> String {
         ));
     }
     out
+}
+
+/// Share of all the group's ticks with fewer than five feet down, and the
+/// fewest feet down in any trial; "-" for the share when a row predates
+/// the count.
+fn support_cell(group: &[&Row]) -> String {
+    let fewest = group.iter().map(|r| r.min_support_legs).min().unwrap_or(0);
+    let counts: Option<Vec<[u64; 7]>> = group.iter().map(|r| r.ticks_by_feet_down).collect();
+    let share = counts.map(|counts| {
+        let below: u64 = counts.iter().map(|c| c[..5].iter().sum::<u64>()).sum();
+        let all: u64 = counts.iter().map(|c| c.iter().sum::<u64>()).sum();
+        format!("{:.1} %", 100.0 * below as f64 / all.max(1) as f64)
+    });
+    format!("{} / {fewest}", share.as_deref().unwrap_or("-"))
 }
 
 pub fn merge(paths: &[PathBuf]) -> Result<(), String> {
@@ -546,8 +584,20 @@ mod tests {
     }
 
     fn row(scenario: &str, success: bool, speed: f64, torques: &str) -> String {
+        row_with_feet(scenario, success, speed, torques, "")
+    }
+
+    /// `by_feet`: the ticks_by_feet_down field ("" as in rows written
+    /// before it).
+    fn row_with_feet(
+        scenario: &str,
+        success: bool,
+        speed: f64,
+        torques: &str,
+        by_feet: &str,
+    ) -> String {
         format!(
-            "{scenario},adaptive,7,6,,{success},\"body on the terrain for more than 2 s, at x = 0.80 m\",1.0,100,10,10.0,{speed},3.0,0.00,5,0.4,2,0.2,0.3,false,false,0,0,{torques},\"hexapod-trial run --scenario {scenario} --csv-row\""
+            "{scenario},adaptive,7,6,,{success},\"body on the terrain for more than 2 s, at x = 0.80 m\",1.0,100,10,10.0,{speed},3.0,0.00,5,{by_feet},0.4,2,0.2,0.3,false,false,0,0,{torques},\"hexapod-trial run --scenario {scenario} --csv-row\""
         )
     }
 
@@ -575,6 +625,27 @@ mod tests {
             lines[2]
         );
         assert!(lines[3].starts_with("| incline |"), "{}", lines[3]);
+    }
+
+    #[test]
+    fn support_is_the_share_of_all_ticks_below_five_feet_and_the_fewest_feet() {
+        // 10 + 30 of 100 + 100 ticks below five feet: 20.0 %; the rows say 5
+        // feet at the fewest.
+        let text = format!(
+            "{}\n{}\n",
+            row_with_feet("flat", true, 0.01, "", "0;0;0;0;10;80;10"),
+            row_with_feet("flat", true, 0.01, "", "0;0;0;5;25;70;0"),
+        );
+        let new_table = table(&parse_rows("t.csv", &text).unwrap());
+        assert!(new_table.contains("| 20.0 % / 5 |"), "{new_table}");
+        // A row from before the column: no share.
+        let old = format!("{text}{}\n", row("flat", true, 0.01, ""));
+        let old_table = table(&parse_rows("t.csv", &old).unwrap());
+        assert!(old_table.contains("| - / 5 |"), "{old_table}");
+        // Six counts are refused with the column's name.
+        let bad = row_with_feet("flat", true, 0.01, "", "0;0;0;0;10;80");
+        let e = parse_rows("t.csv", &bad).unwrap_err();
+        assert!(e.contains("column ticks_by_feet_down"), "{e}");
     }
 
     #[test]
@@ -616,6 +687,6 @@ mod tests {
     #[test]
     fn a_short_row_is_refused_with_its_line() {
         let e = parse_rows("t.csv", "flat,adaptive,7\n").unwrap_err();
-        assert!(e.starts_with("t.csv:1: 3 fields, expected 25"), "{e}");
+        assert!(e.starts_with("t.csv:1: 3 fields, expected 26"), "{e}");
     }
 }
