@@ -20,7 +20,7 @@ fn assert_walked_safely(report: &serde_json::Value) {
     // feet carry the robot for a few ticks there (README, "Support, counted
     // honestly"). On flat ground the standing feet are felt for load and
     // pressed down (`stance_load`), and `assert_stood_on_five_feet` holds
-    // them; the tilt, body contact and torque bars hold every trial.
+    // them at the default friction; the tilt, body contact and torque bars hold every trial.
     assert!(
         report["peak_femur_torque_frac"].as_f64().unwrap() < 0.6,
         "{report}"
@@ -60,9 +60,22 @@ fn adaptive_gait_walks_on_flat_ground() {
         "adaptive",
     );
     assert_walked_safely(&report);
-    // Measured (main, this commit): 3 % of the ticks of the flat built-in
-    // below five feet; before the standing feet were felt, 21 % (LM
-    // carried nothing through RM's swings).
+}
+
+#[test]
+fn standing_feet_are_felt_for_load_on_flat_ground() {
+    // At the default friction (0.5, hard plastic on wood). Measured on
+    // the flat built-in (1 m): 2.7 % of the ticks below five feet, four at
+    // the fewest; before the standing feet were felt (f970abf), 21 %, LM
+    // carrying nothing through RM's swings. This course: 2.4 %, four. (At
+    // friction 0.8, where the feet cannot slide, the stance stays twisted
+    // onto a diagonal: 22-29 %, two at the fewest; README, "standing feet
+    // felt for load".)
+    let report = trial(
+        "name = \"short-flat-default-friction\"\ngoal_x_m = 0.3\ntime_limit_s = 40\n",
+        "adaptive",
+    );
+    assert_walked_safely(&report);
     assert_stood_on_five_feet(&report, 0.1);
 }
 

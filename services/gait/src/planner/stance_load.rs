@@ -19,11 +19,15 @@
 //! body moves): a femur whose goal moved is judged with the lag that step
 //! may leave, and a press goes into the feet the shift holds in the world.
 //! (Lifting is when it counts: in the nominal flat walk LM lost its load
-//! at RM's lift-off and stood on nothing for its first five ticks.) A foot read unloaded is lowered by
-//! `PRESS_STEP_M` at each fresh reading that still shows it unloaded, read
-//! every tick meanwhile, until its femur shows load or it has gone
-//! `MAX_PRESS_M` down since it landed. The leveller fits its plane through
-//! the pressed footholds after the next landing.
+//! at RM's lift-off and stood on nothing for its first five ticks.)
+//!
+//! A foot read unloaded is lowered by `PRESS_STEP_M` (two of them while
+//! its error is below 0) at each fresh reading that still shows it
+//! unloaded, taken under goals that include the last step, read every
+//! tick meanwhile, until its femur shows load or it has gone `MAX_PRESS_M`
+//! down since it landed. One foot at a time: another read unloaded
+//! meanwhile is read again later in the swing. The leveller fits its plane
+//! through the pressed footholds after the next landing.
 
 use super::pattern::{Pattern, members};
 use super::{Planner, Stage};
@@ -162,18 +166,30 @@ impl Planner {
             let free = self.stance_load.pressing.is_none()
                 && self.stance_load.pressed_m[i] + PRESS_STEP_M <= MAX_PRESS_M + 1e-9;
             if (pressing || (unloaded && free)) && error + reads_low_by < LOADED_SHARE * default {
-                self.press(leg, state.tick);
+                // Well clear of the ground (an error under 0): two steps,
+                // which reach the ground in half the ticks (at friction 0.8,
+                // flat ground, nominal world: fewer than five feet in 27 %
+                // of the ticks against 31 % with one).
+                let steps = if error + reads_low_by < 0.0 { 2.0 } else { 1.0 };
+                self.press(leg, state.tick, steps);
+            } else if unloaded {
+                // Another foot is being pressed: this one is read again
+                // (friction 0.8, flat: 35 % -> 31 % of the ticks below
+                // five feet; it used to wait for the next swing).
+                self.stance_load.probed[i] = false;
             }
         }
     }
 
     /// Lowers `leg`'s foot a press step, or gives up on it.
-    fn press(&mut self, leg: LegId, tick: u64) {
+    fn press(&mut self, leg: LegId, tick: u64, steps: f64) {
         let i = leg.index();
         let foot = self.feet[i];
-        let next = foot - Vector3::new(0.0, 0.0, PRESS_STEP_M);
+        let room = MAX_PRESS_M - self.stance_load.pressed_m[i];
+        let step_m = (steps * PRESS_STEP_M).min(room.max(PRESS_STEP_M));
+        let next = foot - Vector3::new(0.0, 0.0, step_m);
         let floor = self.stance[i].z - self.config.max_depth_m;
-        let within = self.stance_load.pressed_m[i] + PRESS_STEP_M <= MAX_PRESS_M + 1e-9
+        let within = self.stance_load.pressed_m[i] + step_m <= MAX_PRESS_M + 1e-9
             && next.z >= floor
             && self.robot.leg_geometry(leg).inverse(&next).is_ok();
         if within {
@@ -181,9 +197,9 @@ impl Planner {
             // Lifting, the standing feet follow the carried shift: the
             // press goes into the feet it holds in the world.
             if let Stage::Up { carry: Some(c), .. } = &mut self.stage {
-                c.feet[i].z -= PRESS_STEP_M;
+                c.feet[i].z -= step_m;
             }
-            self.stance_load.pressed_m[i] += PRESS_STEP_M;
+            self.stance_load.pressed_m[i] += step_m;
             self.stance_load.pressing = Some(leg);
             self.stance_load.pressed_at_tick = tick;
         } else {
@@ -315,6 +331,29 @@ mod tests {
         );
         assert_eq!(p.stance_load.pressing, None);
         assert!((p.feet[LegId::LF.index()].z - p.stance[0].z).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_foot_well_clear_of_the_ground_goes_down_two_steps_and_one_read_meanwhile_waits() {
+        let mut p = swinging_forward();
+        let (rr, rm) = (LegId::RR.index(), LegId::RM.index());
+        let (z_rr, z_rm) = (p.feet[rr].z, p.feet[rm].z);
+        // RR at -2 units: two steps. RM, read unloaded while RR is pressed,
+        // stays where it is and is read again.
+        p.feel_stance(&femurs_read(&p, &[(LegId::RR, -2)]), Some(&calibration()));
+        assert!((p.feet[rr].z - (z_rr - 2.0 * PRESS_STEP_M)).abs() < 1e-12);
+        p.feel_stance(&femurs_read(&p, &[(LegId::RM, 0)]), Some(&calibration()));
+        assert_eq!(p.feet[rm].z, z_rm);
+        assert!(!p.stance_load.probed[rm]);
+        // RR loaded: RM's turn when it is read again.
+        p.feel_stance(&femurs_read(&p, &[(LegId::RR, 2)]), Some(&calibration()));
+        p.stance_load.probed[rr] = true;
+        assert_eq!(
+            p.stance_probe_read(),
+            Some(joint_index(LegId::RM, JointKind::Femur) as u8)
+        );
+        p.feel_stance(&femurs_read(&p, &[(LegId::RM, 0)]), Some(&calibration()));
+        assert!((p.feet[rm].z - (z_rm - PRESS_STEP_M)).abs() < 1e-12);
     }
 
     #[test]
