@@ -184,6 +184,9 @@ struct LegTrack {
     /// Free-air readings of this down phase after the ignored ones:
     /// (error, goal step since the previous tick), both in units.
     free_air: Vec<(f64, f64)>,
+    /// The last reading was over a margin set by the speed's scatter:
+    /// the next one confirms the contact or clears it.
+    suspect: bool,
 }
 
 /// The error a leg moving in free air shows now, from this down phase's
@@ -310,6 +313,7 @@ impl Detector {
                     watching: t.watching.into(),
                     in_contact: t.in_contact.into(),
                     error_fresh: t.error_fresh.into(),
+                    suspect: (t.watching && !t.in_contact && t.suspect).into(),
                 }
             }),
         };
@@ -435,11 +439,24 @@ impl Detector {
             sampled_after_goal_us: femur.sampled_after_goal_us,
         });
         let margin = contact_margin_units(threshold, goal_step, config.speed_noise_per_step);
-        if error - expected > margin || error > ceiling {
+        let over = error - expected > margin;
+        // Over a margin the speed's scatter set (a fast step): through the
+        // bus one free reading in a few hundred goes 4 units over its step
+        // and fired 3.5 cm above the ground, where the leg then stood on
+        // nothing. The gait holds a suspect leg, so waiting for a second
+        // reading pushes no further; a contact shows again under the held
+        // goal (or grows by a step under the one still on its way), a
+        // scatter does not.
+        let scatter_margin = margin > threshold;
+        if error > ceiling || (over && (t.suspect || !scatter_margin)) {
             t.in_contact = true;
+            t.suspect = false;
             t.contact_tick = state.tick;
             t.foot_body_m = foot;
+        } else if over {
+            t.suspect = true;
         } else {
+            t.suspect = false;
             t.free_air.push((error, goal_step));
         }
     }
@@ -788,12 +805,68 @@ mod tests {
             );
         }
         // The foot meets the ground: the femur stops while the goal goes on,
-        // 7 units over the step.
+        // 7 units over the step. Over a margin the speed set, that is a
+        // suspect: the gait holds the goal, and the femur, on the ground,
+        // stays short of it.
         femurs[LegId::RR.index()] = (333, 310, true);
         let mut s = state(7, femurs);
         s.servos[joint_index(LegId::RR, JointKind::Femur)].sampled_after_goal_us = 117;
         let c = d.update(&s, Some(&g)).contact;
+        assert!(!c.legs[LegId::RR.index()].in_contact.get());
+        assert!(c.legs[LegId::RR.index()].suspect.get());
+        femurs[LegId::RR.index()] = (333, 311, true);
+        let mut s = state(8, femurs);
+        s.servos[joint_index(LegId::RR, JointKind::Femur)].sampled_after_goal_us = 117;
+        let c = d.update(&s, Some(&g)).contact;
         assert!(c.legs[LegId::RR.index()].in_contact.get());
+        assert!(!c.legs[LegId::RR.index()].suspect.get());
+        assert_eq!(c.legs[LegId::RR.index()].contact_tick, 8);
+    }
+
+    #[test]
+    fn one_reading_over_the_speeds_scatter_is_a_suspect_that_the_next_clears() {
+        // Measured through the bus at 16 ms (LR, read 109-202 us after each
+        // goal write): 273/260 then 287/269, 4 units over a 14-unit step,
+        // declared a contact 3.5 cm above the ground before suspects. The
+        // next reading is back inside the scatter.
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(LegId::LR));
+        let lr = LegId::LR.index();
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let readings = [
+            (243u16, 232u16, false),
+            (258, 246, false),
+            (273, 260, false),
+            (287, 269, true),
+            (302, 289, false),
+            (317, 303, false),
+        ];
+        for (i, &(goal, present, suspect)) in readings.iter().enumerate() {
+            let tick = 1 + i as u64;
+            femurs[lr] = (goal, present, true);
+            let mut s = state(tick, femurs);
+            s.servos[joint_index(LegId::LR, JointKind::Femur)].sampled_after_goal_us = 150;
+            let c = d.update(&s, Some(&g)).contact;
+            assert!(!c.legs[lr].in_contact.get(), "contact at tick {tick}");
+            assert_eq!(c.legs[lr].suspect.get(), suspect, "tick {tick}");
+        }
+    }
+
+    #[test]
+    fn near_the_ground_a_reading_over_the_threshold_is_a_contact_at_once() {
+        // 6-unit steps: the margin is e_thr, no scatter to confirm against.
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(LegId::LF));
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        for tick in 1..6u64 {
+            let goal = 400 + 6 * tick as u16;
+            femurs[LegId::LF.index()] = (goal, goal - 4, true);
+            d.update(&state(tick, femurs), Some(&g));
+        }
+        femurs[LegId::LF.index()] = (436, 427, true);
+        let c = d.update(&state(6, femurs), Some(&g)).contact;
+        assert!(c.legs[0].in_contact.get());
+        assert!(!c.legs[0].suspect.get());
     }
 
     #[test]

@@ -180,11 +180,12 @@ fn run(args: &Args) -> Result<(), BoxError> {
         Ok(())
     })?;
     eprintln!(
-        "hexapod-gait: stopped after {} leg cycles ({} unreachable foot targets refused, {} body shifts cut short, {} ticks a lowering leg held for want of a contact state, {} feet seen slipping; {} standing feet pressed until loaded, {} presses given up; heading estimated {:.2} deg, held to {:.2} deg)",
+        "hexapod-gait: stopped after {} leg cycles ({} unreachable foot targets refused, {} body shifts cut short, {} ticks a lowering leg held for want of a contact state, {} held on a suspect contact, {} feet seen slipping; {} standing feet pressed until loaded, {} presses given up; heading estimated {:.2} deg, held to {:.2} deg)",
         planner.steps(),
         planner.unreachable,
         planner.clipped_shifts,
         planner.blind_ticks,
+        planner.suspect_holds,
         planner.odometry.slips,
         planner.stance_presses().0,
         planner.stance_presses().1,

@@ -174,6 +174,7 @@ pub struct LegContactRec {
     pub watching: bool,
     pub in_contact: bool,
     pub error_fresh: bool,
+    pub suspect: bool,
 }
 
 impl From<&LegContact> for LegContactRec {
@@ -185,6 +186,7 @@ impl From<&LegContact> for LegContactRec {
             watching,
             in_contact,
             error_fresh,
+            suspect,
         } = *l;
         LegContactRec {
             contact_tick,
@@ -193,6 +195,7 @@ impl From<&LegContact> for LegContactRec {
             watching: watching.get(),
             in_contact: in_contact.get(),
             error_fresh: error_fresh.get(),
+            suspect: suspect.get(),
         }
     }
 }

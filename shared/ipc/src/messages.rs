@@ -283,6 +283,11 @@ pub struct LegContact {
     pub in_contact: Flag,
     /// The femur error was read in this tick.
     pub error_fresh: Flag,
+    /// Watching, not in contact, and the last reading was over the
+    /// contact margin at a fast step, where the free femur's speed scatters
+    /// its error: the gait holds the leg until the next reading confirms
+    /// the contact or clears it.
+    pub suspect: Flag,
 }
 
 /// The contact detector's output, once per tick.

@@ -57,6 +57,17 @@ impl Planner {
             if touched {
                 self.take_foothold_in_force(leg, state);
             }
+            // A reading over the speed's scatter, not yet a contact: stop
+            // as for one (back to the goals in force), and land only once
+            // the next reading confirms it; one that clears goes on down.
+            let suspect = sensing
+                && !touched
+                && contact.is_some_and(|c| c.legs[i].watching.get() && c.legs[i].suspect.get());
+            if suspect {
+                self.take_foothold_in_force(leg, state);
+                self.suspect_holds += 1;
+                continue;
+            }
             if touched || foot.z <= floor + 1e-9 {
                 self.land(tick, leg, touched, expected_z, contact, &mut landed);
                 continue;
@@ -242,6 +253,7 @@ impl Planner {
 mod tests {
     use super::super::test_support::*;
     use super::super::*;
+    use hexapod_ipc::wire::Flag;
 
     const NONE: [bool; NUM_LEGS] = [false; NUM_LEGS];
 
@@ -385,6 +397,39 @@ mod tests {
         );
         assert_eq!(p.feet[leg.index()], before);
         assert_eq!(p.blind_ticks, 1);
+    }
+
+    #[test]
+    fn a_suspect_contact_holds_the_leg_until_it_is_confirmed_or_cleared() {
+        let (mut p, leg) = lowering(GaitKind::Adaptive, 0.02);
+        let before = p.feet[leg.index()];
+        let mut suspect = contact(11, None);
+        suspect.legs[leg.index()].watching = Flag::TRUE;
+        suspect.legs[leg.index()].suspect = Flag::TRUE;
+        // Held where it is, not landed.
+        let step = p.down(&now(11), 10, NONE, Some(&suspect), true);
+        assert_eq!(
+            step.next,
+            Stage::Down {
+                since_tick: 10,
+                landed: NONE
+            }
+        );
+        assert_eq!(p.feet[leg.index()], before);
+        assert_eq!(p.suspect_holds, 1);
+        assert!(p.events.is_empty());
+        // Cleared: it goes on down.
+        let mut cleared = contact(12, None);
+        cleared.legs[leg.index()].watching = Flag::TRUE;
+        p.down(&now(12), 10, NONE, Some(&cleared), true);
+        assert!(p.feet[leg.index()].z < before.z);
+        // Confirmed: it lands.
+        let step = p.down(&now(13), 10, NONE, Some(&contact(13, Some(leg))), true);
+        assert!(step.level_request.is_some());
+        assert!(matches!(
+            p.events[..],
+            [PlannerEvent::Landed { touched: true, .. }]
+        ));
     }
 
     #[test]

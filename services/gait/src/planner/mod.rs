@@ -317,6 +317,9 @@ pub struct Planner {
     pub clipped_shifts: u64,
     /// Ticks a lowering leg was held for want of a contact state.
     pub blind_ticks: u64,
+    /// Ticks a lowering leg was held on a suspect contact (a reading over
+    /// the speed's scatter, to be confirmed), and suspects that cleared.
+    pub suspect_holds: u64,
     /// Each femur's last fresh reading's distance short of the planner's
     /// own latest goal for it (present minus that goal, units: positive
     /// while a lifting femur lags). Not the goal in force the state shows:
@@ -365,6 +368,7 @@ impl Planner {
             unreachable: 0,
             clipped_shifts: 0,
             blind_ticks: 0,
+            suspect_holds: 0,
             femur_short_of_command_units: [0; NUM_LEGS],
             lift_wait_ticks: 0,
             relief: None,

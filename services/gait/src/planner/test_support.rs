@@ -41,6 +41,7 @@ pub fn contact(tick: u64, leg: Option<LegId>) -> ContactState {
         watching: Flag::FALSE,
         in_contact: Flag::FALSE,
         error_fresh: Flag::FALSE,
+        suspect: Flag::FALSE,
     };
     let mut legs = [none; NUM_LEGS];
     if let Some(l) = leg {
