@@ -19,7 +19,7 @@ fn assert_walked_safely(report: &serde_json::Value) {
     // within rapier's 2 cm of speculative contact counted): at worst 2-3
     // feet carry the robot for a few ticks there (README, "Support, counted
     // honestly"). On flat ground the standing feet are felt for load and
-    // pressed down (`stance_load`), and `assert_stood_on_five_feet` holds
+    // pressed down (`stance_load`), and `common::assert_support` holds
     // them at the default friction; the tilt, body contact and torque bars hold every trial.
     assert!(
         report["peak_femur_torque_frac"].as_f64().unwrap() < 0.6,
@@ -28,27 +28,6 @@ fn assert_walked_safely(report: &serde_json::Value) {
     assert!(report["max_tilt_deg"].as_f64().unwrap() < 10.0, "{report}");
     assert!(
         report["body_contact_s"].as_f64().unwrap() == 0.0,
-        "{report}"
-    );
-}
-
-/// Fewer than five feet down in at most `share` of the ticks, four at the
-/// fewest: the pentapod's support, one foot in the air at a time.
-fn assert_stood_on_five_feet(report: &serde_json::Value, share: f64) {
-    let by_feet: Vec<u64> = report["ticks_by_feet_down"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|n| n.as_u64().unwrap())
-        .collect();
-    let below_five: u64 = by_feet[..5].iter().sum();
-    let all: u64 = by_feet.iter().sum();
-    assert!(
-        (below_five as f64) <= share * all as f64,
-        "{below_five} of {all} ticks below five feet: {report}"
-    );
-    assert!(
-        report["min_support_legs"].as_u64().unwrap() >= 4,
         "{report}"
     );
 }
@@ -76,7 +55,7 @@ fn standing_feet_are_felt_for_load_on_flat_ground() {
         "adaptive",
     );
     assert_walked_safely(&report);
-    assert_stood_on_five_feet(&report, 0.1);
+    common::assert_support(&report, 0.1, 4);
 }
 
 #[test]
