@@ -54,6 +54,18 @@ pub const STANCE_TOLERANCE_UNITS: u16 = 2;
 /// sides of that gap by a margin of the threshold or more.
 const JOINED_LATE_LAG_PER_STEP: f64 = 1.5;
 
+/// The most a free femur trails the goal it had, beyond the part of this
+/// tick's step it cannot have travelled yet, in multiples of the threshold
+/// (e_thr, a standing leg's load): a femur trailing by more carries more
+/// than two standing legs' share, so it is touching. A descent that meets
+/// the ground within its first readings learned that load as its free-air
+/// lag and went on to the 32-unit ceiling, full stall (blocks, world 13:
+/// RF on a block top from its third reading, 25 units at a 15-unit step,
+/// stopped at 35; landing torque 0.59 of stall). Through the bus free
+/// femurs trailed by at most 6.1 units (5622 readings, the first of a
+/// descent included), the PhantomX's e_thr is 2.4-2.8.
+const FREE_LAG_CAP_THRESHOLDS: f64 = 2.0;
+
 /// How far a free femur's error scatters above its lag, per unit of the
 /// goal's step per tick. Measured through the bus at 16 ms (18 trials on
 /// flat ground, 1115 free-air readings at fast steps of 12-16 units; the
@@ -428,7 +440,15 @@ impl Detector {
         } else {
             expected_free_error(&t.free_air, goal_step)
         };
-        let expected = learned.max(unmoved_step_units(goal_step, femur.sampled_after_goal_us));
+        let unmoved = unmoved_step_units(goal_step, femur.sampled_after_goal_us);
+        // Without the sampling moment there is no untravelled step to bound
+        // the free lag by.
+        let free_at_most = if femur.sampled_after_goal_us == 0 {
+            f64::INFINITY
+        } else {
+            unmoved + FREE_LAG_CAP_THRESHOLDS * threshold
+        };
+        let expected = learned.min(free_at_most).max(unmoved);
         self.events.push(DetectorEvent::Reading {
             tick: state.tick,
             leg,
@@ -867,6 +887,60 @@ mod tests {
         let c = d.update(&state(6, femurs), Some(&g)).contact;
         assert!(c.legs[0].in_contact.get());
         assert!(!c.legs[0].suspect.get());
+    }
+
+    #[test]
+    fn a_descent_loaded_from_its_first_readings_stops_long_before_stall() {
+        // Measured (direct simulator, blocks, world 13): RF met a block top
+        // before its descent's third reading, 25 units at 15-unit steps read
+        // 0.7 ms after the goal write. Learned as its free lag, the error
+        // grew 25, 25, 28, 30, 32, 35 and stopped only at the ceiling.
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(LegId::RF));
+        let rf = LegId::RF.index();
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let readings = [(343u16, 330u16), (358, 336), (373, 348), (388, 363)];
+        let mut contact_at = None;
+        for (i, &(goal, present)) in readings.iter().enumerate() {
+            let tick = 1 + i as u64;
+            femurs[rf] = (goal, present, true);
+            let mut s = state(tick, femurs);
+            s.servos[joint_index(LegId::RF, JointKind::Femur)].sampled_after_goal_us = 700;
+            let c = d.update(&s, Some(&g)).contact;
+            if c.legs[rf].in_contact.get() {
+                contact_at = Some((tick, c.legs[rf].femur_error_units));
+                break;
+            }
+        }
+        // A suspect at the third reading, confirmed at the fourth: 25
+        // units, not 35.
+        assert_eq!(contact_at, Some((4, 25.0)));
+    }
+
+    #[test]
+    fn a_free_first_reading_at_the_top_of_its_scatter_is_no_contact() {
+        // Through the bus a descent's first counted reading trailed its
+        // untravelled step by up to 6 units in free air (15-unit steps).
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(LegId::RF));
+        let rf = LegId::RF.index();
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let readings = [
+            (343u16, 330u16),
+            (358, 344),
+            (373, 352),
+            (388, 374),
+            (403, 389),
+        ];
+        for (i, &(goal, present)) in readings.iter().enumerate() {
+            let tick = 1 + i as u64;
+            femurs[rf] = (goal, present, true);
+            let mut s = state(tick, femurs);
+            s.servos[joint_index(LegId::RF, JointKind::Femur)].sampled_after_goal_us = 150;
+            let c = d.update(&s, Some(&g)).contact;
+            assert!(!c.legs[rf].in_contact.get(), "contact at tick {tick}");
+            assert!(!c.legs[rf].suspect.get(), "suspect at tick {tick}");
+        }
     }
 
     #[test]
