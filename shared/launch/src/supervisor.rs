@@ -148,11 +148,21 @@ impl Supervisor {
             .stdout(log)
             .stderr(log_err);
         let parent = std::process::id() as libc::pid_t;
-        // SAFETY: only async-signal-safe calls (prctl, getppid) between
-        // fork and exec. If the supervising process dies without stopping
-        // its children (SIGKILL), they get SIGTERM and shut down cleanly.
+        // SAFETY: only async-signal-safe calls (signal, prctl, getppid)
+        // between fork and exec. If the supervising process dies without
+        // stopping its children (SIGKILL), they get SIGTERM and shut down
+        // cleanly. SIGINT and SIGTERM go back to their defaults: started in
+        // the background by a non-interactive shell (`cmd &`), the
+        // supervisor inherits SIGINT ignored, an ignored signal stays
+        // ignored across exec, and a child without a handler of its own
+        // would sit out every stop until its SIGKILL.
         unsafe {
             command.pre_exec(move || {
+                if libc::signal(libc::SIGINT, libc::SIG_DFL) == libc::SIG_ERR
+                    || libc::signal(libc::SIGTERM, libc::SIG_DFL) == libc::SIG_ERR
+                {
+                    return Err(std::io::Error::last_os_error());
+                }
                 if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
                     return Err(std::io::Error::last_os_error());
                 }

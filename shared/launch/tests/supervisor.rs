@@ -15,10 +15,12 @@ fn temp_dir(tag: &str) -> PathBuf {
 }
 
 /// A process that appends `NAME` to FILE when it gets SIGINT, and exits.
+/// Its pid file is written once the trap is set, so a test that waits for
+/// it never stops the shell before it can answer.
 fn polite(name: &str) -> String {
     format!(
         "[[{{list}}]]\nname = \"{name}\"\nbinary = \"/bin/sh\"\n\
-         args = [\"-c\", \"echo $$ > {{link}}.{name}; trap 'echo {name} >> {{link}}; exit 0' INT; while :; do sleep 0.02; done\"]\n"
+         args = [\"-c\", \"trap 'echo {name} >> {{link}}; exit 0' INT; echo $$ > {{link}}.{name}; while :; do sleep 0.02; done\"]\n"
     )
 }
 
@@ -197,6 +199,25 @@ fn stop_takes_the_controllers_first_and_the_servo_side_last() {
     for name in ["sim", "bus", "a"] {
         assert!(!dir.join(format!("{name}.pid")).exists());
     }
+}
+
+#[test]
+fn a_child_is_stopped_by_sigint_even_when_the_supervisor_ignores_it() {
+    // As when started in the background by a non-interactive shell. (The
+    // other tests of this binary then run with SIGINT ignored too, and
+    // pass only because the children get it back.)
+    // SAFETY: setting a signal disposition; no handler runs.
+    unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
+    let dir = temp_dir("inherited-ignore");
+    let stops = dir.join("stops");
+    let system = system_of(&[polite("sim")], &[], POLICY);
+    let plan = system
+        .plan("test", &[("link", stops.to_str().unwrap())])
+        .unwrap();
+    let mut supervisor = Supervisor::start(plan, "ns-test", &dir).unwrap();
+    pid_of(&dir.join("stops.sim"));
+    assert!(supervisor.stop().is_empty());
+    assert_eq!(std::fs::read_to_string(&stops).unwrap(), "sim\n");
 }
 
 #[test]
