@@ -218,7 +218,6 @@ fn a_gamepad_walks_the_robot_left_and_its_release_stops_it() {
     status_when(&statuses, Duration::from_secs(60), |s| {
         s.mode() == Ok(GaitMode::Walking)
     });
-    let before = latest_truth(&truths);
 
     // Left stick fully left: 0.5 cm/s to the left.
     pad.write_all(&js_event(100, -32767, JS_AXIS, 0)).unwrap();
@@ -236,6 +235,10 @@ fn a_gamepad_walks_the_robot_left_and_its_release_stops_it() {
         (s.commanded_vy_m_s - 0.005).abs() < 1e-4
     });
     assert!(status.commanded_vx_m_s.abs() < 1e-6, "{status:?}");
+    // Measured from the step boundary the command took force at: until
+    // then the gait walks straight ahead at its own pace (about 1.5 cm a
+    // step), which is no drift of the walk to the left.
+    let before = latest_truth(&truths);
     // 600 ticks (20 s of simulated time) on.
     status_when(&statuses, Duration::from_secs(120), |s| {
         s.tick >= status.tick + 600
@@ -243,6 +246,7 @@ fn a_gamepad_walks_the_robot_left_and_its_release_stops_it() {
     let walked = latest_truth(&truths);
     let dy = walked.body_position_m[1] - before.body_position_m[1];
     let dx = walked.body_position_m[0] - before.body_position_m[0];
+    println!("gamepad, 600 ticks to the left: dx {dx:.4} m, dy {dy:.4} m");
     assert!(dy > 0.04 && dx.abs() < 0.03, "dx {dx} dy {dy}");
 
     // Let go (back to 5 % off centre, inside the dead zone): it stops.
