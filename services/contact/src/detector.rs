@@ -520,6 +520,18 @@ mod tests {
         }
     }
 
+    /// `state` with `leg`'s femur sampled `us` after its goal write.
+    fn state_sampled(
+        tick: u64,
+        femur: [(u16, u16, bool); NUM_LEGS],
+        leg: LegId,
+        us: u32,
+    ) -> ServoState {
+        let mut s = state(tick, femur);
+        s.servos[joint_index(leg, JointKind::Femur)].sampled_after_goal_us = us;
+        s
+    }
+
     fn gait(mode: GaitMode, down: Option<LegId>) -> GaitState {
         let mut phases = [LegPhase::Stance.into(); NUM_LEGS];
         if let Some(leg) = down {
@@ -816,8 +828,7 @@ mod tests {
         for (i, &(goal, present)) in readings.iter().enumerate() {
             let tick = 1 + i as u64;
             femurs[LegId::RR.index()] = (goal, present, true);
-            let mut s = state(tick, femurs);
-            s.servos[joint_index(LegId::RR, JointKind::Femur)].sampled_after_goal_us = 117;
+            let s = state_sampled(tick, femurs, LegId::RR, 117);
             let c = d.update(&s, Some(&g)).contact;
             assert!(
                 !c.legs[LegId::RR.index()].in_contact.get(),
@@ -829,14 +840,12 @@ mod tests {
         // suspect: the gait holds the goal, and the femur, on the ground,
         // stays short of it.
         femurs[LegId::RR.index()] = (333, 310, true);
-        let mut s = state(7, femurs);
-        s.servos[joint_index(LegId::RR, JointKind::Femur)].sampled_after_goal_us = 117;
+        let s = state_sampled(7, femurs, LegId::RR, 117);
         let c = d.update(&s, Some(&g)).contact;
         assert!(!c.legs[LegId::RR.index()].in_contact.get());
         assert!(c.legs[LegId::RR.index()].suspect.get());
         femurs[LegId::RR.index()] = (333, 311, true);
-        let mut s = state(8, femurs);
-        s.servos[joint_index(LegId::RR, JointKind::Femur)].sampled_after_goal_us = 117;
+        let s = state_sampled(8, femurs, LegId::RR, 117);
         let c = d.update(&s, Some(&g)).contact;
         assert!(c.legs[LegId::RR.index()].in_contact.get());
         assert!(!c.legs[LegId::RR.index()].suspect.get());
@@ -864,8 +873,7 @@ mod tests {
         for (i, &(goal, present, suspect)) in readings.iter().enumerate() {
             let tick = 1 + i as u64;
             femurs[lr] = (goal, present, true);
-            let mut s = state(tick, femurs);
-            s.servos[joint_index(LegId::LR, JointKind::Femur)].sampled_after_goal_us = 150;
+            let s = state_sampled(tick, femurs, LegId::LR, 150);
             let c = d.update(&s, Some(&g)).contact;
             assert!(!c.legs[lr].in_contact.get(), "contact at tick {tick}");
             assert_eq!(c.legs[lr].suspect.get(), suspect, "tick {tick}");
@@ -904,8 +912,7 @@ mod tests {
         for (i, &(goal, present)) in readings.iter().enumerate() {
             let tick = 1 + i as u64;
             femurs[rf] = (goal, present, true);
-            let mut s = state(tick, femurs);
-            s.servos[joint_index(LegId::RF, JointKind::Femur)].sampled_after_goal_us = 700;
+            let s = state_sampled(tick, femurs, LegId::RF, 700);
             let c = d.update(&s, Some(&g)).contact;
             if c.legs[rf].in_contact.get() {
                 contact_at = Some((tick, c.legs[rf].femur_error_units));
@@ -935,8 +942,7 @@ mod tests {
         for (i, &(goal, present)) in readings.iter().enumerate() {
             let tick = 1 + i as u64;
             femurs[rf] = (goal, present, true);
-            let mut s = state(tick, femurs);
-            s.servos[joint_index(LegId::RF, JointKind::Femur)].sampled_after_goal_us = 150;
+            let s = state_sampled(tick, femurs, LegId::RF, 150);
             let c = d.update(&s, Some(&g)).contact;
             assert!(!c.legs[rf].in_contact.get(), "contact at tick {tick}");
             assert!(!c.legs[rf].suspect.get(), "suspect at tick {tick}");

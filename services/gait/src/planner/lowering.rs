@@ -383,11 +383,8 @@ mod tests {
         assert!(rear < front, "rear {rear} front {front}");
     }
 
-    #[test]
-    fn without_a_contact_state_the_leg_is_held() {
-        let (mut p, leg) = lowering(GaitKind::Adaptive, 0.02);
-        let before = p.feet[leg.index()];
-        let step = p.down(&now(11), 10, NONE, None, true);
+    /// Still lowering from tick 10, `leg` neither moved nor landed.
+    fn assert_held(p: &Planner, step: &Step, leg: LegId, before: Vector3<f64>) {
         assert_eq!(
             step.next,
             Stage::Down {
@@ -396,6 +393,14 @@ mod tests {
             }
         );
         assert_eq!(p.feet[leg.index()], before);
+    }
+
+    #[test]
+    fn without_a_contact_state_the_leg_is_held() {
+        let (mut p, leg) = lowering(GaitKind::Adaptive, 0.02);
+        let before = p.feet[leg.index()];
+        let step = p.down(&now(11), 10, NONE, None, true);
+        assert_held(&p, &step, leg, before);
         assert_eq!(p.blind_ticks, 1);
     }
 
@@ -408,14 +413,7 @@ mod tests {
         suspect.legs[leg.index()].suspect = Flag::TRUE;
         // Held where it is, not landed.
         let step = p.down(&now(11), 10, NONE, Some(&suspect), true);
-        assert_eq!(
-            step.next,
-            Stage::Down {
-                since_tick: 10,
-                landed: NONE
-            }
-        );
-        assert_eq!(p.feet[leg.index()], before);
+        assert_held(&p, &step, leg, before);
         assert_eq!(p.suspect_holds, 1);
         assert!(p.events.is_empty());
         // Cleared: it goes on down.
