@@ -196,8 +196,9 @@ struct LegTrack {
     /// Free-air readings of this down phase after the ignored ones:
     /// (error, goal step since the previous tick), both in units.
     free_air: Vec<(f64, f64)>,
-    /// The last reading was over a margin set by the speed's scatter:
-    /// the next one confirms the contact or clears it.
+    /// Watching, not in contact, and the last reading was over a margin
+    /// set by the speed's scatter: the next one confirms the contact or
+    /// clears it.
     suspect: bool,
 }
 
@@ -325,7 +326,7 @@ impl Detector {
                     watching: t.watching.into(),
                     in_contact: t.in_contact.into(),
                     error_fresh: t.error_fresh.into(),
-                    suspect: (t.watching && !t.in_contact && t.suspect).into(),
+                    suspect: t.suspect.into(),
                 }
             }),
         };
@@ -411,6 +412,7 @@ impl Detector {
             };
         } else if !down {
             t.watching = false;
+            t.suspect = false;
         }
         let goal_step = t
             .previous_goal_units

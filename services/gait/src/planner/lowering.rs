@@ -60,9 +60,7 @@ impl Planner {
             // A reading over the speed's scatter, not yet a contact: stop
             // as for one (back to the goals in force), and land only once
             // the next reading confirms it; one that clears goes on down.
-            let suspect = sensing
-                && !touched
-                && contact.is_some_and(|c| c.legs[i].watching.get() && c.legs[i].suspect.get());
+            let suspect = sensing && !touched && contact.is_some_and(|c| c.legs[i].suspect.get());
             if suspect {
                 self.take_foothold_in_force(leg, state);
                 self.suspect_holds += 1;

@@ -318,7 +318,7 @@ pub struct Planner {
     /// Ticks a lowering leg was held for want of a contact state.
     pub blind_ticks: u64,
     /// Ticks a lowering leg was held on a suspect contact (a reading over
-    /// the speed's scatter, to be confirmed), and suspects that cleared.
+    /// the speed's scatter, to be confirmed or cleared by the next).
     pub suspect_holds: u64,
     /// Each femur's last fresh reading's distance short of the planner's
     /// own latest goal for it (present minus that goal, units: positive
