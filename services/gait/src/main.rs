@@ -50,11 +50,11 @@ fn main() -> ExitCode {
     main_of("hexapod-gait", || run(&Args::parse()))
 }
 
-/// Landings only when debugging (`HEXAPOD_DEBUG`), the first five refused
+/// Landings and stance readings only when debugging (`HEXAPOD_DEBUG`), the first five refused
 /// foot targets, everything else always.
 fn worth_logging(event: &PlannerEvent, debug: bool) -> bool {
     match event {
-        PlannerEvent::Landed { .. } => debug,
+        PlannerEvent::Landed { .. } | PlannerEvent::StanceFelt { .. } => debug,
         PlannerEvent::Unreachable { count, .. } => *count <= 5,
         _ => true,
     }

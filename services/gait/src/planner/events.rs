@@ -36,6 +36,15 @@ pub enum PlannerEvent {
         touched: bool,
         femur_error_units: Option<f32>,
     },
+    /// A standing femur was read for its load (`stance_load`): what it
+    /// showed and what was done. A detail for debugging.
+    StanceFelt {
+        tick: u64,
+        leg: LegId,
+        femur_error_units: f64,
+        pressed_m: f64,
+        action: &'static str,
+    },
     /// A servo reported a sagging supply or overheating: walking stops and
     /// the body is lowered onto the ground.
     HealthStop {
@@ -128,6 +137,17 @@ impl fmt::Display for PlannerEvent {
                 f,
                 "landed {leg} tick {tick} z {foot_z_m:.4} touched {touched} err {:.2}",
                 femur_error_units.unwrap_or(f32::NAN)
+            ),
+            PlannerEvent::StanceFelt {
+                tick,
+                leg,
+                femur_error_units,
+                pressed_m,
+                action,
+            } => write!(
+                f,
+                "stance {leg} tick {tick} err {femur_error_units:.1} pressed {:.1} mm: {action}",
+                pressed_m * 1000.0
             ),
             PlannerEvent::HealthStop {
                 tick,

@@ -776,7 +776,9 @@ impl Planner {
 
     fn output(&mut self, tick: u64, mode: GaitMode, level_request: Option<LevelRequest>) -> Output {
         let mut reads = if mode == GaitMode::Walking {
-            self.swing_reads()
+            let reads = self.swing_reads();
+            self.stance_probe_asked();
+            reads
         } else {
             self.startup_reads()
         };

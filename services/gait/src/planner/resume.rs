@@ -466,8 +466,14 @@ mod tests {
         lost.calibrated = false.into();
         state.tick = 301;
         let out = planner.tick(&state, Some(&lost), Some(&calibration()), None);
+        // (The standing femurs read this tick are reported too.)
+        let events: Vec<_> = out
+            .events
+            .iter()
+            .filter(|e| !matches!(e, PlannerEvent::StanceFelt { .. }))
+            .collect();
         assert!(matches!(
-            out.events[..],
+            events[..],
             [PlannerEvent::DetectorUncalibrated { tick: 301 }]
         ));
         assert!(planner.to_stance.is_some());

@@ -13,24 +13,29 @@
 //!
 //! So while a lone leg lifts, swings forward and goes down, a standing
 //! femur is read in the spare slot of the read list, the feet farthest
-//! from the swing foot first. Swinging forward and down the standing legs
-//! hold still in the body frame, and their error is load. Lifting, they
-//! carry the last landing's body shift (the pentapod's lift starts as the
-//! body moves): a femur whose goal moved is judged with the lag that step
-//! may leave, and a press goes into the feet the shift holds in the world.
-//! (Lifting is when it counts: in the nominal flat walk LM lost its load
-//! at RM's lift-off and stood on nothing for its first five ticks.)
+//! from the swing foot first, round after round: a foot read loaded early
+//! in a swing can lose its load later in it. A femur asked for is not
+//! asked for again until its reading has come (the servo side's pipeline
+//! delivers it a tick or two later). Swinging forward and down the
+//! standing legs hold still in the body frame, and their error is load.
+//! Lifting, they carry the last landing's body shift (the pentapod's lift
+//! starts as the body moves): a femur whose goal moved is judged with the
+//! lag that step may leave, a reading that is light only without that
+//! allowance is read again rather than taken for loaded, and a press goes
+//! into the feet the shift holds in the world. (Lifting is when it counts:
+//! in the nominal flat walk LM lost its load at RM's lift-off and stood on
+//! nothing for its first five ticks.)
 //!
 //! A foot read unloaded is lowered by `PRESS_STEP_M` (two of them while
-//! its error is below 0) at each fresh reading that still shows it
-//! unloaded, taken under goals that include the last step, read every
-//! tick meanwhile, until its femur shows load or it has gone `MAX_PRESS_M`
-//! down since it landed. One foot at a time: another read unloaded
-//! meanwhile is read again later in the swing. The leveller fits its plane
-//! through the pressed footholds after the next landing.
+//! its error is below 0 under goals that include the last step) at each
+//! fresh reading that still shows it unloaded, read every tick meanwhile,
+//! until its femur shows load or it has gone `MAX_PRESS_M` down since it
+//! landed. One foot at a time: another read unloaded meanwhile is read
+//! again later. The leveller fits its plane through the pressed footholds
+//! after the next landing.
 
 use super::pattern::{Pattern, members};
-use super::{Planner, Stage};
+use super::{Planner, PlannerEvent, Stage};
 use hexapod_ipc::messages::{ContactCalibration, ServoState};
 use hexapod_model::kinematics::JointKind;
 use hexapod_model::legs::{LegId, NUM_LEGS, joint_index};
@@ -70,8 +75,10 @@ pub(super) struct StanceLoad {
     /// Tick of the last press step's command: a reading under older goals
     /// (the bus applies a command a tick late at 16 ms) has not felt it.
     pub pressed_at_tick: u64,
-    /// Standing femurs read during this swing (each gets its turn).
+    /// Standing femurs read during this round (each gets its turn).
     pub probed: [bool; NUM_LEGS],
+    /// Standing femurs asked for whose reading has not come yet.
+    pub awaited: [bool; NUM_LEGS],
     /// Feet pressed until loaded, and presses given up at `MAX_PRESS_M`
     /// or out of reach (for the log).
     pub presses: u64,
@@ -93,24 +100,43 @@ impl Planner {
     }
 
     /// The standing femur to read in the spare slot this tick: the foot
-    /// being pressed, else the next one not read yet this swing, farthest
-    /// from the swing foot first (going down it takes the swing tibia's
-    /// slot: the tibia's reading only places the foot for the log).
+    /// being pressed, else the next one not read yet this round and not
+    /// already asked for, farthest from the swing foot first (going down it
+    /// takes the swing tibia's slot: the tibia's reading only places the
+    /// foot for the log).
     pub(super) fn stance_probe_read(&self) -> Option<u8> {
+        self.stance_probe_leg()
+            .map(|l| joint_index(l, JointKind::Femur) as u8)
+    }
+
+    fn stance_probe_leg(&self) -> Option<LegId> {
         if !self.stance_is_felt() {
             return None;
         }
-        let femur = |l: LegId| joint_index(l, JointKind::Femur) as u8;
         if let Some(leg) = self.stance_load.pressing {
-            return Some(femur(leg));
+            return Some(leg);
         }
         let swing_foot = members(&self.swing).next().map(|l| self.feet[l.index()])?;
         let distance = |l: &LegId| horizontal_distance(&self.feet[l.index()], &swing_foot);
         LegId::ALL
             .into_iter()
-            .filter(|l| !self.swing[l.index()] && !self.stance_load.probed[l.index()])
+            .filter(|l| {
+                let i = l.index();
+                !self.swing[i] && !self.stance_load.probed[i] && !self.stance_load.awaited[i]
+            })
             .max_by(|a, b| distance(a).total_cmp(&distance(b)))
-            .map(femur)
+    }
+
+    /// This tick's read list asks for `stance_probe_read`'s femur: its
+    /// reading comes a tick or two later (the servo side's pipeline), and
+    /// meanwhile the spare slot goes to the next foot. (Asked again until it
+    /// came, each foot was read twice in a row: half the slots wasted.)
+    pub(super) fn stance_probe_asked(&mut self) {
+        if let Some(leg) = self.stance_probe_leg()
+            && self.stance_load.pressing != Some(leg)
+        {
+            self.stance_load.awaited[leg.index()] = true;
+        }
     }
 
     /// Reads the standing femurs of this tick's state: presses an unloaded
@@ -140,6 +166,7 @@ impl Planner {
                 continue;
             }
             self.stance_load.probed[i] = true;
+            self.stance_load.awaited[i] = false;
             let error = f64::from(femur.error_units());
             // Lifting, the standing legs carry the last landing's body
             // shift: a femur whose goal moved this tick may lag it by as
@@ -153,36 +180,83 @@ impl Planner {
             let (reads_low_by, reads_high_by) = ((-goal_step).max(0.0), goal_step.max(0.0));
             let default = f64::from(calibration.default_error_units[i]).max(1.0);
             let pressing = self.stance_load.pressing == Some(leg);
-            if pressing && state.command_tick < self.stance_load.pressed_at_tick {
-                continue;
-            }
-            if pressing && error - reads_high_by >= LOADED_SHARE * default {
+            // A reading under goals older than the last press step has not
+            // felt it: it may still end the press (the foot was loaded
+            // before it), and it presses on, but by one step only, so a
+            // foot is at most one step past the reading that finds it
+            // loaded. (Waiting for a reading under the new goals, at the
+            // bus's tick of lag, pressed a millimetre every second tick:
+            // a foot 7 mm high stood on nothing for 14 ticks.)
+            let stale = pressing && state.command_tick < self.stance_load.pressed_at_tick;
+            let action = if pressing && error - reads_high_by >= LOADED_SHARE * default {
                 self.stance_load.pressing = None;
                 self.stance_load.presses += 1;
-                continue;
-            }
-            let unloaded = error + reads_low_by <= UNLOADED_SHARE * default;
-            // A foot given up on waits for its next landing.
-            let free = self.stance_load.pressing.is_none()
-                && self.stance_load.pressed_m[i] + PRESS_STEP_M <= MAX_PRESS_M + 1e-9;
-            if (pressing || (unloaded && free)) && error + reads_low_by < LOADED_SHARE * default {
-                // Well clear of the ground (an error under 0): two steps,
-                // which reach the ground in half the ticks (at friction 0.8,
-                // flat ground, nominal world: fewer than five feet in 27 %
-                // of the ticks against 31 % with one).
-                let steps = if error + reads_low_by < 0.0 { 2.0 } else { 1.0 };
-                self.press(leg, state.tick, steps);
-            } else if unloaded {
-                // Another foot is being pressed: this one is read again
-                // (friction 0.8, flat: 35 % -> 31 % of the ticks below
-                // five feet; it used to wait for the next swing).
-                self.stance_load.probed[i] = false;
-            }
+                "loaded: press ends"
+            } else {
+                let unloaded = error + reads_low_by <= UNLOADED_SHARE * default;
+                // A foot given up on waits for its next landing.
+                let free = self.stance_load.pressing.is_none()
+                    && self.stance_load.pressed_m[i] + PRESS_STEP_M <= MAX_PRESS_M + 1e-9;
+                if (pressing || (unloaded && free)) && error + reads_low_by < LOADED_SHARE * default
+                {
+                    // Well clear of the ground (an error under 0): two steps,
+                    // which reach the ground in half the ticks (at friction 0.8,
+                    // flat ground, nominal world: fewer than five feet in 27 %
+                    // of the ticks against 31 % with one).
+                    let steps = if error + reads_low_by < 0.0 && !stale {
+                        2.0
+                    } else {
+                        1.0
+                    };
+                    if self.press(leg, state.tick, steps) {
+                        "pressed"
+                    } else {
+                        "no room to press: given up"
+                    }
+                } else if unloaded {
+                    // Another foot is being pressed: this one is read again
+                    // (friction 0.8, flat: 35 % -> 31 % of the ticks below
+                    // five feet; it used to wait for the next swing).
+                    self.stance_load.probed[i] = false;
+                    if self.stance_load.pressing.is_some() {
+                        "unloaded, another pressed: read again"
+                    } else {
+                        "unloaded, given up until it lands"
+                    }
+                } else if error <= UNLOADED_SHARE * default {
+                    // It would be unloaded but for the lag its moving goal
+                    // may leave: unknown, not loaded. Read again once the
+                    // goals hold still (blocks, nominal world: LF read -1
+                    // as RR lifted, was taken for loaded and stood on
+                    // nothing through the whole swing, 24 ticks).
+                    self.stance_load.probed[i] = false;
+                    "light under a moving goal: read again"
+                } else {
+                    "loaded"
+                }
+            };
+            self.events.push(PlannerEvent::StanceFelt {
+                tick: state.tick,
+                leg,
+                femur_error_units: error,
+                pressed_m: self.stance_load.pressed_m[i],
+                action,
+            });
+        }
+        // Every standing femur has had its turn: round again. A foot read
+        // loaded early in a swing may lose its load later in it, as the
+        // swing foot goes down or the body settles (blocks, nominal world:
+        // 171 of 364 ticks below five feet had a foot last read loaded).
+        if LegId::ALL.into_iter().all(|l| {
+            let i = l.index();
+            swing[i] || self.stance_load.probed[i] || self.stance_load.awaited[i]
+        }) {
+            self.stance_load.probed = [false; NUM_LEGS];
         }
     }
 
-    /// Lowers `leg`'s foot a press step, or gives up on it.
-    fn press(&mut self, leg: LegId, tick: u64, steps: f64) {
+    /// Lowers `leg`'s foot a press step (true), or gives up on it.
+    fn press(&mut self, leg: LegId, tick: u64, steps: f64) -> bool {
         let i = leg.index();
         let foot = self.feet[i];
         let room = MAX_PRESS_M - self.stance_load.pressed_m[i];
@@ -206,11 +280,13 @@ impl Planner {
             self.stance_load.pressing = None;
             self.stance_load.presses_given_up += 1;
         }
+        within
     }
 
     /// A new swing: every standing femur gets its turn again.
     pub(super) fn new_swing_for_stance_load(&mut self) {
         self.stance_load.probed = [false; NUM_LEGS];
+        self.stance_load.awaited = [false; NUM_LEGS];
         self.stance_load.pressing = None;
     }
 
@@ -289,6 +365,31 @@ mod tests {
             p.stance_probe_read(),
             Some(joint_index(LegId::RM, JointKind::Femur) as u8)
         );
+        // Asked for, a femur is not asked for again before its reading
+        // comes: the next farthest is (LR, beside RR across the body).
+        p.stance_probe_asked();
+        assert_eq!(
+            p.stance_probe_read(),
+            Some(joint_index(LegId::LR, JointKind::Femur) as u8)
+        );
+        // Every standing femur read: the next round starts, farthest first.
+        p.feel_stance(
+            &femurs_read(
+                &p,
+                &[
+                    (LegId::RM, 3),
+                    (LegId::LR, 3),
+                    (LegId::LM, 3),
+                    (LegId::RF, 3),
+                ],
+            ),
+            Some(&calibration()),
+        );
+        assert_eq!(p.stance_load.probed, [false; NUM_LEGS]);
+        assert_eq!(
+            p.stance_probe_read(),
+            Some(joint_index(LegId::RR, JointKind::Femur) as u8)
+        );
         // A foot being pressed is read right after the swing femur.
         p.stance_load.pressing = Some(LegId::RM);
         assert_eq!(
@@ -309,21 +410,25 @@ mod tests {
         p.feel_stance(&femurs_read(&p, &[(LegId::RR, 0)]), Some(&calibration()));
         assert_eq!(p.stance_load.pressing, Some(LegId::RR));
         assert!((p.feet[rr].z - (z0 - PRESS_STEP_M)).abs() < 1e-12);
-        // Not read this tick, or read under goals older than the press:
-        // it waits.
+        // Not read this tick: it waits.
         p.feel_stance(&femurs_read(&p, &[]), Some(&calibration()));
-        let mut stale = femurs_read(&p, &[(LegId::RR, 0)]);
+        assert!((p.feet[rr].z - (z0 - PRESS_STEP_M)).abs() < 1e-12);
+        // Read under goals older than the press, well clear of the ground:
+        // one step on, not two (it has not felt the last one).
+        let mut stale = femurs_read(&p, &[(LegId::RR, -2)]);
         stale.command_tick = p.stance_load.pressed_at_tick - 1;
         p.feel_stance(&stale, Some(&calibration()));
-        assert!((p.feet[rr].z - (z0 - PRESS_STEP_M)).abs() < 1e-12);
+        assert!((p.feet[rr].z - (z0 - 2.0 * PRESS_STEP_M)).abs() < 1e-12);
         // Still light: another step (being pressed, under the loaded share).
         p.feel_stance(&femurs_read(&p, &[(LegId::RR, 0)]), Some(&calibration()));
-        assert!((p.feet[rr].z - (z0 - 2.0 * PRESS_STEP_M)).abs() < 1e-12);
-        // Loaded: the press ends where it is.
-        p.feel_stance(&femurs_read(&p, &[(LegId::RR, 1)]), Some(&calibration()));
+        assert!((p.feet[rr].z - (z0 - 3.0 * PRESS_STEP_M)).abs() < 1e-12);
+        // Loaded, even under older goals: the press ends where it is.
+        let mut stale = femurs_read(&p, &[(LegId::RR, 1)]);
+        stale.command_tick = p.stance_load.pressed_at_tick - 1;
+        p.feel_stance(&stale, Some(&calibration()));
         assert_eq!(p.stance_load.pressing, None);
         assert_eq!(p.stance_load.presses, 1);
-        assert!((p.feet[rr].z - (z0 - 2.0 * PRESS_STEP_M)).abs() < 1e-12);
+        assert!((p.feet[rr].z - (z0 - 3.0 * PRESS_STEP_M)).abs() < 1e-12);
         // A loaded foot read later is left alone; the swing leg never pressed.
         p.feel_stance(
             &femurs_read(&p, &[(LegId::RR, 3), (LegId::LF, -20)]),
@@ -415,6 +520,9 @@ mod tests {
         let feet = p.feet;
         p.feel_stance(&moved, Some(&calibration()));
         assert_eq!(p.feet, feet);
+        // Light only without that allowance: not known to be loaded either,
+        // so it is read again.
+        assert!(!p.stance_load.probed[rm]);
         // Read -3 at the same goal step: unloaded however it lagged. The
         // press goes into the feet the shift holds, too.
         before.servos[femur].goal_units = moved.servos[femur].goal_units;
