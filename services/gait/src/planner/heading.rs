@@ -13,7 +13,8 @@
 //! `odometry_reads`.) The feet that stood through both of two
 //! such snapshots give the body's rigid motion between them
 //! (`hexapod_model::odometry::body_motion`, a foot that disagrees marked as
-//! slipped and left out). The motions add up to an estimated pose; heading
+//! slipped and left out, and so is a foot the gait pressed down meanwhile
+//! while three others remain: see `Odometry::pressed_mask`). The motions add up to an estimated pose; heading
 //! hold turns the body by part of the gap between the heading commanded
 //! (the commanded turns added up) and the heading estimated.
 
@@ -75,6 +76,12 @@ pub struct Odometry {
     pub correction_rad: f64,
     pub heading_hold: bool,
     pub slipped_mask: u8,
+    /// Standing feet the gait pressed down since the last snapshot: their
+    /// goals moved under feet that stood still, and until a settled read
+    /// the joints' offsets are those of before, so their forward
+    /// kinematics are off by part of the press (a millimetre or two, much
+    /// of it along the leg). They are left out of the next fit.
+    pub pressed_mask: u8,
     /// Slipped feet seen, for the log.
     pub slips: u64,
 }
@@ -92,6 +99,7 @@ impl Odometry {
             correction_rad: 0.0,
             heading_hold,
             slipped_mask: 0,
+            pressed_mask: 0,
             slips: 0,
         }
     }
@@ -164,9 +172,21 @@ impl Planner {
     }
 
     fn odometry_update(&mut self, before: &Snapshot, after: &Snapshot, planned_turn: f64) {
-        let legs: Vec<usize> = (0..NUM_LEGS)
+        let stood: Vec<usize> = (0..NUM_LEGS)
             .filter(|&i| before.feet[i].is_some() && after.feet[i].is_some())
             .collect();
+        let pressed = std::mem::take(&mut self.odometry.pressed_mask);
+        let unpressed: Vec<usize> = stood
+            .iter()
+            .copied()
+            .filter(|&i| pressed & (1 << i) == 0)
+            .collect();
+        // Three feet fix a rigid motion; with fewer the pressed ones stay.
+        let legs = if unpressed.len() >= 3 {
+            unpressed
+        } else {
+            stood
+        };
         let from: Vec<Vector3<f64>> = legs.iter().filter_map(|&i| before.feet[i]).collect();
         let to: Vec<Vector3<f64>> = legs.iter().filter_map(|&i| after.feet[i]).collect();
         let Some(fit) = body_motion(&from, &to, SLIP_M) else {
@@ -290,6 +310,24 @@ mod tests {
         let mut q = planner();
         q.odometry_update(&snapshot(0, &feet, 0), &snapshot(30, &after, 1), 0.0);
         assert_eq!(q.odometry.correction_rad, 0.0);
+    }
+
+    #[test]
+    fn a_foot_the_gait_pressed_is_left_out_of_the_fit_while_three_others_stood() {
+        let mut p = planner();
+        let feet = p.stance;
+        let mut after = moved(&feet, 0.015, 0.004);
+        // RM (index 4) pressed: its kinematics 3 mm off along the leg,
+        // under the 8 mm that would mark it slipped.
+        after[4] += Vector3::new(0.0, -0.003, 0.0);
+        p.odometry.pressed_mask = 1 << 4;
+        p.odometry_update(&snapshot(0, &feet, 0), &snapshot(30, &after, 1), 0.0);
+        assert!((p.odometry.estimated_heading_rad - 0.004).abs() < 1e-9);
+        assert_eq!(p.odometry.pressed_mask, 0, "cleared for the next pair");
+        // Counted in, the same 3 mm turns the estimate.
+        let mut q = planner();
+        q.odometry_update(&snapshot(0, &feet, 0), &snapshot(30, &after, 1), 0.0);
+        assert!((q.odometry.estimated_heading_rad - 0.004).abs() > 1e-4);
     }
 
     #[test]

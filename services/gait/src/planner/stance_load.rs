@@ -113,6 +113,7 @@ impl Planner {
         if !self.stance_is_felt() {
             return None;
         }
+
         if let Some(leg) = self.stance_load.pressing {
             return Some(leg);
         }
@@ -274,6 +275,7 @@ impl Planner {
                 c.feet[i].z -= step_m;
             }
             self.stance_load.pressed_m[i] += step_m;
+            self.odometry.pressed_mask |= 1 << i;
             self.stance_load.pressing = Some(leg);
             self.stance_load.pressed_at_tick = tick;
         } else {
@@ -410,6 +412,8 @@ mod tests {
         p.feel_stance(&femurs_read(&p, &[(LegId::RR, 0)]), Some(&calibration()));
         assert_eq!(p.stance_load.pressing, Some(LegId::RR));
         assert!((p.feet[rr].z - (z0 - PRESS_STEP_M)).abs() < 1e-12);
+        // Leg odometry leaves the pressed foot out of its next fit.
+        assert_eq!(p.odometry.pressed_mask, 1 << rr);
         // Not read this tick: it waits.
         p.feel_stance(&femurs_read(&p, &[]), Some(&calibration()));
         assert!((p.feet[rr].z - (z0 - PRESS_STEP_M)).abs() < 1e-12);
