@@ -66,6 +66,10 @@ const JOINED_LATE_LAG_PER_STEP: f64 = 1.5;
 /// descent included), the PhantomX's e_thr is 2.4-2.8.
 const FREE_LAG_CAP_THRESHOLDS: f64 = 2.0;
 
+/// The free lag a descent's readings are judged by before its first free
+/// one, beyond the untravelled step, in thresholds.
+const FIRST_FREE_LAG_THRESHOLDS: f64 = 1.0;
+
 /// How far a free femur's error scatters above its lag, per unit of the
 /// goal's step per tick. Measured through the bus at 16 ms (18 trials on
 /// flat ground, 1115 free-air readings at fast steps of 12-16 units; the
@@ -200,6 +204,11 @@ struct LegTrack {
     /// set by the speed's scatter: the next one confirms the contact or
     /// clears it.
     suspect: bool,
+    /// The suspect reading's error, its state's tick, and whether it was
+    /// judged against the first-reading guess rather than learned lag.
+    suspect_error: f64,
+    suspect_tick: u64,
+    suspect_on_guess: bool,
 }
 
 /// The error a leg moving in free air shows now, from this down phase's
@@ -435,14 +444,25 @@ impl Detector {
         let Some(threshold) = threshold else {
             return;
         };
+        let unmoved = unmoved_step_units(goal_step, femur.sampled_after_goal_us);
+        let guessed = !t.joined_late && t.free_air.is_empty() && femur.sampled_after_goal_us != 0;
         let learned = if t.joined_late {
             JOINED_LATE_LAG_PER_STEP * goal_step.max(0.0)
-        } else if t.free_air.is_empty() {
+        } else if t.free_air.is_empty() && !guessed {
             error.max(0.0)
+        } else if guessed {
+            // No free reading of this descent yet: a free femur trails the
+            // step it cannot have travelled by about a threshold. (Taking
+            // the reading itself for free lag, a descent that met a block
+            // top at once needed its error past the cap and the margin
+            // both, and a second reading to confirm: blocks, world 1, RF
+            // read 24, 25, 28 at 15-unit steps and stopped at 31.) A femur
+            // that lags more (a weaker servo) is over it while free, so a
+            // reading over it is only a suspect, confirmed as below.
+            unmoved + FIRST_FREE_LAG_THRESHOLDS * threshold
         } else {
             expected_free_error(&t.free_air, goal_step)
         };
-        let unmoved = unmoved_step_units(goal_step, femur.sampled_after_goal_us);
         // Without the sampling moment there is no untravelled step to bound
         // the free lag by.
         let free_at_most = if femur.sampled_after_goal_us == 0 {
@@ -470,12 +490,31 @@ impl Detector {
         // goal (or grows by a step under the one still on its way), a
         // scatter does not.
         let scatter_margin = margin > threshold;
-        if error > ceiling || (over && (t.suspect || !scatter_margin)) {
+        // A suspect judged against the guess is confirmed only by a reading
+        // that shows a contact's signature: grown by a threshold under the
+        // goals still on their way (a free femur's lag holds steady at a
+        // steady speed: turn, world 10, its weaker servos read 23-25 at
+        // 15-unit steps, over the guess, and "landed" 3 cm in the air 9
+        // times of 95 when any second reading over it confirmed), or still
+        // over after a tick under the held goal (a free femur catches up
+        // with it, a blocked one does not). The gait holds the goals in
+        // force at the suspect's state; the first state whose command is
+        // newer was read after a tick under them.
+        let confirmed = t.suspect
+            && (!t.suspect_on_guess
+                || state.command_tick != NEVER && state.command_tick > t.suspect_tick
+                || error - t.suspect_error >= threshold);
+        if error > ceiling || (over && (confirmed || (!scatter_margin && !guessed))) {
             t.in_contact = true;
             t.suspect = false;
             t.contact_tick = state.tick;
             t.foot_body_m = foot;
         } else if over {
+            if !t.suspect {
+                t.suspect_error = error;
+                t.suspect_tick = state.tick;
+                t.suspect_on_guess = guessed;
+            }
             t.suspect = true;
         } else {
             t.suspect = false;
@@ -909,21 +948,110 @@ mod tests {
         let g = gait(GaitMode::Walking, Some(LegId::RF));
         let rf = LegId::RF.index();
         let mut femurs = [(512, 512, false); NUM_LEGS];
-        let readings = [(343u16, 330u16), (358, 336), (373, 348), (388, 363)];
+        let readings = [
+            (343u16, 330u16),
+            (358, 336),
+            (373, 348),
+            (388, 363),
+            (403, 375),
+        ];
         let mut contact_at = None;
         for (i, &(goal, present)) in readings.iter().enumerate() {
             let tick = 1 + i as u64;
             femurs[rf] = (goal, present, true);
-            let s = state_sampled(tick, femurs, LegId::RF, 700);
+            let mut s = state_sampled(tick, femurs, LegId::RF, 700);
+            s.command_tick = tick.saturating_sub(2);
             let c = d.update(&s, Some(&g)).contact;
             if c.legs[rf].in_contact.get() {
                 contact_at = Some((tick, c.legs[rf].femur_error_units));
                 break;
             }
         }
-        // A suspect at the third reading, confirmed at the fourth: 25
-        // units, not 35.
-        assert_eq!(contact_at, Some((4, 25.0)));
+        // A suspect at the third reading (over the guess), not confirmed by
+        // the fourth (no growth), a contact at the fifth: 28 units, not 35.
+        assert_eq!(contact_at, Some((5, 28.0)));
+    }
+
+    #[test]
+    fn a_first_reading_over_the_guess_is_confirmed_by_its_growth() {
+        // Measured (direct simulator, blocks, world 1): RF on a block top
+        // from its descent's start, read 24, 25, 28, 31 at 15-unit steps,
+        // 0.7 ms after the goal write; judged against its own first reading
+        // it stopped at 31. Against the guess (the untravelled step plus a
+        // threshold, 14.7 + 2.5) 24 is a suspect, 25 grew by 1 (not
+        // confirmed), 28 by 4 (a contact).
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(LegId::RF));
+        let rf = LegId::RF.index();
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let readings = [
+            (346u16, 330u16),
+            (361, 340),
+            (376, 352),
+            (392, 367),
+            (407, 379),
+            (422, 391),
+        ];
+        let mut seen = Vec::new();
+        for (i, &(goal, present)) in readings.iter().enumerate() {
+            let tick = 1 + i as u64;
+            femurs[rf] = (goal, present, true);
+            let mut s = state_sampled(tick, femurs, LegId::RF, 700);
+            // The bus's pipeline: the command in force answers the state
+            // two ticks back, so no reading here was taken under the hold.
+            s.command_tick = tick.saturating_sub(2);
+            let c = d.update(&s, Some(&g)).contact;
+            let l = &c.legs[rf];
+            seen.push((l.suspect.get(), l.in_contact.get()));
+            if l.in_contact.get() {
+                assert_eq!(l.femur_error_units, 28.0);
+                break;
+            }
+        }
+        assert_eq!(
+            seen,
+            [
+                (false, false),
+                (false, false),
+                (true, false),
+                (true, false),
+                (false, true)
+            ]
+        );
+    }
+
+    #[test]
+    fn a_free_femur_lagging_over_the_guess_is_no_contact() {
+        // A weaker servo (turn, world 10) trails its 15-unit steps by 23-25
+        // units in free air, over the guess: a suspect, never confirmed
+        // while its lag holds steady, and cleared once, a tick under the
+        // held goal, it has caught up.
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(LegId::RF));
+        let rf = LegId::RF.index();
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        // (goal, present, command tick in force)
+        let readings = [
+            (346u16, 330u16, 0u64),
+            (361, 338, 0),
+            (376, 352, 1),
+            (391, 367, 2),
+            (406, 382, 3),
+            (376, 375, 3),
+        ];
+        for (i, &(goal, present, command)) in readings.iter().enumerate() {
+            let tick = 1 + i as u64;
+            femurs[rf] = (goal, present, true);
+            let mut s = state_sampled(tick, femurs, LegId::RF, 700);
+            s.command_tick = command;
+            let c = d.update(&s, Some(&g)).contact;
+            assert!(!c.legs[rf].in_contact.get(), "contact at tick {tick}");
+            if tick == 3 {
+                assert!(c.legs[rf].suspect.get());
+            }
+        }
+        let s = state_sampled(7, femurs, LegId::RF, 700);
+        assert!(!d.update(&s, Some(&g)).contact.legs[rf].suspect.get());
     }
 
     #[test]
