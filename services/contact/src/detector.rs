@@ -243,13 +243,14 @@ fn expected_free_error(free_air: &[(f64, f64)], goal_step_units: f64) -> f64 {
 /// whole step as error, and one taken at the tick's end shows none of it.
 /// A learned lag from the first readings of a descent, while the leg is
 /// still speeding up, can be smaller than this, and a contact would be
-/// declared in the air. 0 when the sampling moment is unknown.
-fn unmoved_step_units(goal_step_units: f64, sampled_after_goal_us: u32) -> f64 {
+/// declared in the air. `None` when the sampling moment is unknown (a
+/// servo side that does not stamp its reads sends 0).
+fn unmoved_step_units(goal_step_units: f64, sampled_after_goal_us: u32) -> Option<f64> {
     if sampled_after_goal_us == 0 {
-        return 0.0;
+        return None;
     }
     let elapsed = f64::from(sampled_after_goal_us) * 1e-6 / hexapod_model::TICK_S;
-    goal_step_units.max(0.0) * (1.0 - elapsed).clamp(0.0, 1.0)
+    Some(goal_step_units.max(0.0) * (1.0 - elapsed).clamp(0.0, 1.0))
 }
 
 pub struct Detector {
@@ -445,12 +446,10 @@ impl Detector {
             return;
         };
         let unmoved = unmoved_step_units(goal_step, femur.sampled_after_goal_us);
-        let guessed = !t.joined_late && t.free_air.is_empty() && femur.sampled_after_goal_us != 0;
+        let guessed = !t.joined_late && t.free_air.is_empty() && unmoved.is_some();
         let learned = if t.joined_late {
             JOINED_LATE_LAG_PER_STEP * goal_step.max(0.0)
-        } else if t.free_air.is_empty() && !guessed {
-            error.max(0.0)
-        } else if guessed {
+        } else if let (true, Some(unmoved)) = (guessed, unmoved) {
             // No free reading of this descent yet: a free femur trails the
             // step it cannot have travelled by about a threshold. (Taking
             // the reading itself for free lag, a descent that met a block
@@ -460,17 +459,16 @@ impl Detector {
             // that lags more (a weaker servo) is over it while free, so a
             // reading over it is only a suspect, confirmed as below.
             unmoved + FIRST_FREE_LAG_THRESHOLDS * threshold
+        } else if t.free_air.is_empty() {
+            error.max(0.0)
         } else {
             expected_free_error(&t.free_air, goal_step)
         };
         // Without the sampling moment there is no untravelled step to bound
         // the free lag by.
-        let free_at_most = if femur.sampled_after_goal_us == 0 {
-            f64::INFINITY
-        } else {
-            unmoved + FREE_LAG_CAP_THRESHOLDS * threshold
-        };
-        let expected = learned.min(free_at_most).max(unmoved);
+        let free_at_most =
+            unmoved.map_or(f64::INFINITY, |u| u + FREE_LAG_CAP_THRESHOLDS * threshold);
+        let expected = learned.min(free_at_most).max(unmoved.unwrap_or(0.0));
         self.events.push(DetectorEvent::Reading {
             tick: state.tick,
             leg,
@@ -1092,13 +1090,13 @@ mod tests {
     #[test]
     fn a_read_right_after_the_goal_write_still_shows_the_whole_step() {
         // 700 us into a 33 ms tick: 1 - 0.7/33 = 0.97879 of a 6-unit step.
-        assert!((unmoved_step_units(6.0, 700) - 5.872_727).abs() < 1e-5);
+        assert!((unmoved_step_units(6.0, 700).unwrap() - 5.872_727).abs() < 1e-5);
         // Half a tick in: half the step; at or past the tick's end: none.
-        assert!((unmoved_step_units(6.0, 16_500) - 3.0).abs() < 1e-9);
-        assert_eq!(unmoved_step_units(6.0, 40_000), 0.0);
+        assert!((unmoved_step_units(6.0, 16_500).unwrap() - 3.0).abs() < 1e-9);
+        assert_eq!(unmoved_step_units(6.0, 40_000), Some(0.0));
         // Unknown moment, or a goal moving up: nothing expected from it.
-        assert_eq!(unmoved_step_units(6.0, 0), 0.0);
-        assert_eq!(unmoved_step_units(-6.0, 700), 0.0);
+        assert_eq!(unmoved_step_units(6.0, 0), None);
+        assert_eq!(unmoved_step_units(-6.0, 700), Some(0.0));
     }
 
     #[test]
