@@ -936,35 +936,46 @@ mod tests {
         assert!(!c.legs[0].suspect.get());
     }
 
+    /// RF's contact state after each reading of a descent by a calibrated
+    /// detector: (goal, present) at ticks 1, 2, ..., each read `us` after
+    /// its goal write, under the command `command_tick(tick)` answered.
+    fn rf_descent(
+        readings: &[(u16, u16)],
+        us: u32,
+        command_tick: impl Fn(u64) -> u64,
+    ) -> Vec<LegContact> {
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(LegId::RF));
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let mut seen = Vec::new();
+        for (i, &(goal, present)) in readings.iter().enumerate() {
+            let tick = 1 + i as u64;
+            femurs[LegId::RF.index()] = (goal, present, true);
+            let mut s = state_sampled(tick, femurs, LegId::RF, us);
+            s.command_tick = command_tick(tick);
+            seen.push(d.update(&s, Some(&g)).contact.legs[LegId::RF.index()]);
+        }
+        seen
+    }
+
+    /// The bus's pipeline: the command in force answers the state two ticks
+    /// back, so no reading of a descent is taken under a hold it caused.
+    fn two_ticks_late(tick: u64) -> u64 {
+        tick.saturating_sub(2)
+    }
+
     #[test]
     fn a_descent_loaded_from_its_first_readings_stops_long_before_stall() {
         // Measured (direct simulator, blocks, world 13): RF met a block top
         // before its descent's third reading, 25 units at 15-unit steps read
         // 0.7 ms after the goal write. Learned as its free lag, the error
         // grew 25, 25, 28, 30, 32, 35 and stopped only at the ceiling.
-        let mut d = calibrated();
-        let g = gait(GaitMode::Walking, Some(LegId::RF));
-        let rf = LegId::RF.index();
-        let mut femurs = [(512, 512, false); NUM_LEGS];
-        let readings = [
-            (343u16, 330u16),
-            (358, 336),
-            (373, 348),
-            (388, 363),
-            (403, 375),
-        ];
-        let mut contact_at = None;
-        for (i, &(goal, present)) in readings.iter().enumerate() {
-            let tick = 1 + i as u64;
-            femurs[rf] = (goal, present, true);
-            let mut s = state_sampled(tick, femurs, LegId::RF, 700);
-            s.command_tick = tick.saturating_sub(2);
-            let c = d.update(&s, Some(&g)).contact;
-            if c.legs[rf].in_contact.get() {
-                contact_at = Some((tick, c.legs[rf].femur_error_units));
-                break;
-            }
-        }
+        let readings = [(343, 330), (358, 336), (373, 348), (388, 363), (403, 375)];
+        let seen = rf_descent(&readings, 700, two_ticks_late);
+        let contact_at = seen
+            .iter()
+            .position(|l| l.in_contact.get())
+            .map(|i| (1 + i as u64, seen[i].femur_error_units));
         // A suspect at the third reading (over the guess), not confirmed by
         // the fourth (no growth), a contact at the fifth: 28 units, not 35.
         assert_eq!(contact_at, Some((5, 28.0)));
@@ -978,36 +989,21 @@ mod tests {
         // it stopped at 31. Against the guess (the untravelled step plus a
         // threshold, 14.7 + 2.5) 24 is a suspect, 25 grew by 1 (not
         // confirmed), 28 by 4 (a contact).
-        let mut d = calibrated();
-        let g = gait(GaitMode::Walking, Some(LegId::RF));
-        let rf = LegId::RF.index();
-        let mut femurs = [(512, 512, false); NUM_LEGS];
         let readings = [
-            (346u16, 330u16),
+            (346, 330),
             (361, 340),
             (376, 352),
             (392, 367),
             (407, 379),
             (422, 391),
         ];
-        let mut seen = Vec::new();
-        for (i, &(goal, present)) in readings.iter().enumerate() {
-            let tick = 1 + i as u64;
-            femurs[rf] = (goal, present, true);
-            let mut s = state_sampled(tick, femurs, LegId::RF, 700);
-            // The bus's pipeline: the command in force answers the state
-            // two ticks back, so no reading here was taken under the hold.
-            s.command_tick = tick.saturating_sub(2);
-            let c = d.update(&s, Some(&g)).contact;
-            let l = &c.legs[rf];
-            seen.push((l.suspect.get(), l.in_contact.get()));
-            if l.in_contact.get() {
-                assert_eq!(l.femur_error_units, 28.0);
-                break;
-            }
-        }
+        let seen = rf_descent(&readings, 700, two_ticks_late);
+        let flags: Vec<(bool, bool)> = seen
+            .iter()
+            .map(|l| (l.suspect.get(), l.in_contact.get()))
+            .collect();
         assert_eq!(
-            seen,
+            flags[..5],
             [
                 (false, false),
                 (false, false),
@@ -1016,6 +1012,7 @@ mod tests {
                 (false, true)
             ]
         );
+        assert_eq!(seen[4].femur_error_units, 28.0);
     }
 
     #[test]
@@ -1024,56 +1021,36 @@ mod tests {
         // units in free air, over the guess: a suspect, never confirmed
         // while its lag holds steady, and cleared once, a tick under the
         // held goal, it has caught up.
-        let mut d = calibrated();
-        let g = gait(GaitMode::Walking, Some(LegId::RF));
-        let rf = LegId::RF.index();
-        let mut femurs = [(512, 512, false); NUM_LEGS];
-        // (goal, present, command tick in force)
         let readings = [
-            (346u16, 330u16, 0u64),
-            (361, 338, 0),
-            (376, 352, 1),
-            (391, 367, 2),
-            (406, 382, 3),
-            (376, 375, 3),
+            (346, 330),
+            (361, 338),
+            (376, 352),
+            (391, 367),
+            (406, 382),
+            (376, 375),
+            (376, 375),
         ];
-        for (i, &(goal, present, command)) in readings.iter().enumerate() {
-            let tick = 1 + i as u64;
-            femurs[rf] = (goal, present, true);
-            let mut s = state_sampled(tick, femurs, LegId::RF, 700);
-            s.command_tick = command;
-            let c = d.update(&s, Some(&g)).contact;
-            assert!(!c.legs[rf].in_contact.get(), "contact at tick {tick}");
-            if tick == 3 {
-                assert!(c.legs[rf].suspect.get());
-            }
+        // Two ticks late through the fifth reading, the held goal's command
+        // (answering tick 3) in force at the sixth, a newer one at the
+        // seventh.
+        let commands = [0, 0, 1, 2, 3, 3, 6];
+        let seen = rf_descent(&readings, 700, |tick| commands[tick as usize - 1]);
+        for (i, l) in seen.iter().enumerate() {
+            assert!(!l.in_contact.get(), "contact at tick {}", i + 1);
         }
-        let s = state_sampled(7, femurs, LegId::RF, 700);
-        assert!(!d.update(&s, Some(&g)).contact.legs[rf].suspect.get());
+        assert!(seen[2].suspect.get());
+        assert!(!seen[6].suspect.get());
     }
 
     #[test]
     fn a_free_first_reading_at_the_top_of_its_scatter_is_no_contact() {
         // Through the bus a descent's first counted reading trailed its
         // untravelled step by up to 6 units in free air (15-unit steps).
-        let mut d = calibrated();
-        let g = gait(GaitMode::Walking, Some(LegId::RF));
-        let rf = LegId::RF.index();
-        let mut femurs = [(512, 512, false); NUM_LEGS];
-        let readings = [
-            (343u16, 330u16),
-            (358, 344),
-            (373, 352),
-            (388, 374),
-            (403, 389),
-        ];
-        for (i, &(goal, present)) in readings.iter().enumerate() {
-            let tick = 1 + i as u64;
-            femurs[rf] = (goal, present, true);
-            let s = state_sampled(tick, femurs, LegId::RF, 150);
-            let c = d.update(&s, Some(&g)).contact;
-            assert!(!c.legs[rf].in_contact.get(), "contact at tick {tick}");
-            assert!(!c.legs[rf].suspect.get(), "suspect at tick {tick}");
+        let readings = [(343, 330), (358, 344), (373, 352), (388, 374), (403, 389)];
+        let seen = rf_descent(&readings, 150, |tick| tick - 1);
+        for (i, l) in seen.iter().enumerate() {
+            assert!(!l.in_contact.get(), "contact at tick {}", i + 1);
+            assert!(!l.suspect.get(), "suspect at tick {}", i + 1);
         }
     }
 

@@ -113,7 +113,6 @@ impl Planner {
         if !self.stance_is_felt() {
             return None;
         }
-
         if let Some(leg) = self.stance_load.pressing {
             return Some(leg);
         }
