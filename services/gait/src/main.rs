@@ -50,8 +50,8 @@ fn main() -> ExitCode {
     main_of("hexapod-gait", || run(&Args::parse()))
 }
 
-/// Landings and stance readings only when debugging (`HEXAPOD_DEBUG`), the first five refused
-/// foot targets, everything else always.
+/// Landings and stance readings only when debugging (`HEXAPOD_DEBUG`), the
+/// first five refused foot targets, everything else always.
 fn worth_logging(event: &PlannerEvent, debug: bool) -> bool {
     match event {
         PlannerEvent::Landed { .. } | PlannerEvent::StanceFelt { .. } => debug,

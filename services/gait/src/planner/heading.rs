@@ -14,9 +14,10 @@
 //! such snapshots give the body's rigid motion between them
 //! (`hexapod_model::odometry::body_motion`, a foot that disagrees marked as
 //! slipped and left out, and so is a foot the gait pressed down meanwhile
-//! while three others remain: see `Odometry::pressed_mask`). The motions add up to an estimated pose; heading
-//! hold turns the body by part of the gap between the heading commanded
-//! (the commanded turns added up) and the heading estimated.
+//! while three others remain: see `Odometry::pressed_mask`). The motions
+//! add up to an estimated pose; heading hold turns the body by part of the
+//! gap between the heading commanded (the commanded turns added up) and
+//! the heading estimated.
 
 use super::{Planner, Stage};
 use hexapod_ipc::messages::{NEVER, ServoState};
