@@ -33,6 +33,8 @@ pub enum PlannerEvent {
         tick: u64,
         leg: LegId,
         foot_z_m: f64,
+        /// Where the standing feet's plane put the ground under it.
+        expected_z_m: Option<f64>,
         touched: bool,
         femur_error_units: Option<f32>,
     },
@@ -131,11 +133,13 @@ impl fmt::Display for PlannerEvent {
                 tick,
                 leg,
                 foot_z_m,
+                expected_z_m,
                 touched,
                 femur_error_units,
             } => write!(
                 f,
-                "landed {leg} tick {tick} z {foot_z_m:.4} touched {touched} err {:.2}",
+                "landed {leg} tick {tick} z {foot_z_m:.4} expected {:.4} touched {touched} err {:.2}",
+                expected_z_m.unwrap_or(f64::NAN),
                 femur_error_units.unwrap_or(f32::NAN)
             ),
             PlannerEvent::StanceFelt {

@@ -14,6 +14,11 @@ use hexapod_model::legs::{LegId, NUM_LEGS};
 use hexapod_model::plane::Plane;
 use nalgebra::{UnitQuaternion, Vector3};
 
+/// The most a leg's last landing above its expected ground raises the end
+/// of its next fast descent (`Planner::ground_lead_m`): two thirds of the
+/// 4.5 cm lift, so that a descent always has fast steps to make.
+pub(super) const MAX_GROUND_LEAD_M: f64 = 0.03;
+
 impl Planner {
     /// One tick of lowering the swing legs that have not `landed`;
     /// contacts declared after `since_tick` count. `calibrated`: a
@@ -75,8 +80,9 @@ impl Planner {
                 continue;
             }
             // Fast while far above the ground the standing feet expect,
-            // never past `fast_down_clearance_m` above it.
-            let fast_until = expected_z.map(|z| z + cfg.fast_down_clearance_m);
+            // never past `fast_down_clearance_m` above it (and the leg's
+            // lead over that ground).
+            let fast_until = expected_z.map(|z| self.fast_until_z(leg, z));
             let next_z = match fast_until {
                 Some(until) if fast && foot.z - cfg.down_step_m > until => {
                     (foot.z - self.fast_step_m(leg, foot)).max(until)
@@ -120,7 +126,7 @@ impl Planner {
         for leg in members(&self.swing.clone()) {
             let i = leg.index();
             let foot = self.feet[i];
-            let until = ground.height_at(foot.x, foot.y) + cfg.fast_down_clearance_m;
+            let until = self.fast_until_z(leg, ground.height_at(foot.x, foot.y));
             if foot.z - cfg.down_step_m <= until {
                 continue;
             }
@@ -181,13 +187,34 @@ impl Planner {
         if let Some(z) = expected_z {
             self.chooser.observe_landing(foot.z - z);
         }
+        self.ground_lead_m[leg.index()] = expected_z
+            .map_or(0.0, |z| foot.z - z)
+            .clamp(0.0, MAX_GROUND_LEAD_M);
         self.events.push(PlannerEvent::Landed {
             tick,
             leg,
             foot_z_m: foot.z,
+            expected_z_m: expected_z,
             touched,
             femur_error_units: contact.map(|c| c.legs[leg.index()].femur_error_units),
         });
+    }
+
+    /// Where `leg`'s fast descent ends over ground expected at
+    /// `expected_z`: `fast_down_clearance_m` above it, plus how far above
+    /// its expected ground the leg last landed. The ground under a leg
+    /// changes smoothly from one of its steps to the next more often than
+    /// not: over 80 randomised trials (blocks, stairs, incline, rough,
+    /// f0a3f12) a quarter of the landings met the ground more than the
+    /// clearance above the standing feet's plane, during the fast steps
+    /// (the front legs on the incline's foot 1-3.5 cm high for ten steps
+    /// running as the plane through the feet behind them lagged the
+    /// slope), and those 1.5-3.5 cm high made the heaviest landings (femur
+    /// p95 0.41-0.44 of stall, against 0.26-0.31 within 1 cm); the leg's
+    /// own last landing ended the fast descent above half of them, at 3.5
+    /// mm more of small steps a landing.
+    fn fast_until_z(&self, leg: LegId, expected_z: f64) -> f64 {
+        expected_z + self.config.fast_down_clearance_m + self.ground_lead_m[leg.index()]
     }
 
     /// The largest fast step down from `foot`, in 0.5 mm steps from
@@ -354,6 +381,47 @@ mod tests {
                 ..
             }]
         ));
+    }
+
+    #[test]
+    fn a_leg_that_last_landed_high_ends_its_next_fast_descent_that_much_higher() {
+        let (mut p, leg) = lowering(GaitKind::Adaptive, 0.0);
+        let i = leg.index();
+        let ground_z = p.feet[i].z;
+        let clearance = p.config.fast_down_clearance_m;
+        let down_step = p.config.down_step_m;
+        // Lands `landed_m` above the plane of the standing feet, goes down
+        // again from `from_m` above it: where the first step took the foot.
+        let descend_from = |p: &mut Planner, landed_m: f64, from_m: f64, tick: u64| {
+            p.feet[i].z = ground_z + landed_m;
+            p.down(
+                &now(tick),
+                tick - 1,
+                NONE,
+                Some(&contact(tick, Some(leg))),
+                true,
+            );
+            p.feet[i].z = ground_z + from_m;
+            p.down(
+                &now(tick + 2),
+                tick + 1,
+                NONE,
+                Some(&contact(tick + 2, None)),
+                true,
+            );
+            p.feet[i].z - ground_z
+        };
+        // 2 cm high: fast steps end at 2.75 cm, so this one is small.
+        let z = descend_from(&mut p, 0.02, 0.03, 10);
+        assert!((z - (0.03 - down_step)).abs() < 1e-12, "{z}");
+        // At or below its expected ground: fast down to the clearance.
+        let z = descend_from(&mut p, -0.01, 0.03, 20);
+        assert!(z < 0.03 - down_step - 1e-6 && z >= clearance - 1e-12, "{z}");
+        // 5 cm high counts as 3 (`MAX_GROUND_LEAD_M`): from 4.5 cm a fast
+        // step (5 cm would leave only small ones), not below 3.75 cm.
+        let z = descend_from(&mut p, 0.05, 0.045, 30);
+        let until = clearance + super::MAX_GROUND_LEAD_M;
+        assert!(z < 0.045 - down_step - 1e-6 && z >= until - 1e-12, "{z}");
     }
 
     #[test]

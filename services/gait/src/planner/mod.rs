@@ -335,6 +335,10 @@ pub struct Planner {
     /// Overload reliefs of each leg since its foot last landed (see
     /// `health`: each one puts the foot back higher).
     reliefs_since_step: [u32; NUM_LEGS],
+    /// How far above the ground the standing feet expected each leg last
+    /// landed (m, 0 where it landed at or below it): its next fast descent
+    /// ends that much higher (see `lowering::MAX_GROUND_LEAD_M`).
+    ground_lead_m: [f64; NUM_LEGS],
     /// Walk commands and the cycle motion in force (see `command`).
     pub steering: command::Steering,
     /// Leg odometry and heading hold (see `heading`).
@@ -373,6 +377,7 @@ impl Planner {
             lift_wait_ticks: 0,
             relief: None,
             reliefs_since_step: [0; NUM_LEGS],
+            ground_lead_m: [0.0; NUM_LEGS],
             steering: command::Steering::new(config.stride_m, config.nominal_step_ticks()),
             odometry: heading::Odometry::new(false),
             stance_load: stance_load::StanceLoad::default(),
