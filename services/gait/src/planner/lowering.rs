@@ -69,6 +69,7 @@ impl Planner {
             if suspect {
                 self.take_foothold_in_force(leg, state);
                 self.suspect_holds += 1;
+                self.suspected_since_lift[i] = true;
                 continue;
             }
             if touched || foot.z <= floor + 1e-9 {
@@ -83,6 +84,13 @@ impl Planner {
             // never past `fast_down_clearance_m` above it (and the leg's
             // lead over that ground).
             let fast_until = expected_z.map(|z| self.fast_until_z(leg, z));
+            // A suspect that cleared was most often the ground met at a
+            // fast step (the stop backed the foot off it): the rest of the
+            // descent feels for it in small steps. (Blocks, randomised
+            // world 4: RF met a block at 12 N, was held, cleared with the
+            // foot backed off, and its next fast step hit it at 0.47 of
+            // stall.)
+            let fast = fast && !self.suspected_since_lift[i];
             let next_z = match fast_until {
                 Some(until) if fast && foot.z - cfg.down_step_m > until => {
                     (foot.z - self.fast_step_m(leg, foot)).max(until)
@@ -482,11 +490,13 @@ mod tests {
         assert_held(&p, &step, leg, before);
         assert_eq!(p.suspect_holds, 1);
         assert!(p.events.is_empty());
-        // Cleared: it goes on down.
+        // Cleared: it goes on down, 2 cm above the plane of the standing
+        // feet, in a small step (not the fast one it would take unheld).
         let mut cleared = contact(12, None);
         cleared.legs[leg.index()].watching = Flag::TRUE;
         p.down(&now(12), 10, NONE, Some(&cleared), true);
-        assert!(p.feet[leg.index()].z < before.z);
+        let down_step = p.config.down_step_m;
+        assert!((p.feet[leg.index()].z - (before.z - down_step)).abs() < 1e-12);
         // Confirmed: it lands.
         let step = p.down(&now(13), 10, NONE, Some(&contact(13, Some(leg))), true);
         assert!(step.level_request.is_some());
@@ -494,6 +504,14 @@ mod tests {
             p.events[..],
             [PlannerEvent::Landed { touched: true, .. }]
         ));
+        // Its next lift goes fast again (from 4 cm: above the 2.5 cm its
+        // landing's lead holds the small steps to).
+        p.begin_up();
+        assert_eq!(p.swing, pattern::set_of(&[leg]));
+        let from_z = before.z + 0.02;
+        p.feet[leg.index()].z = from_z;
+        p.down(&now(21), 20, NONE, Some(&cleared), true);
+        assert!(p.feet[leg.index()].z < from_z - down_step - 1e-6);
     }
 
     #[test]

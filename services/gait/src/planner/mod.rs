@@ -339,6 +339,9 @@ pub struct Planner {
     /// landed (m, 0 where it landed at or below it): its next fast descent
     /// ends that much higher (see `lowering::MAX_GROUND_LEAD_M`).
     ground_lead_m: [f64; NUM_LEGS],
+    /// Legs held on a suspect contact since they lifted: the rest of that
+    /// descent goes in small steps.
+    suspected_since_lift: [bool; NUM_LEGS],
     /// Walk commands and the cycle motion in force (see `command`).
     pub steering: command::Steering,
     /// Leg odometry and heading hold (see `heading`).
@@ -378,6 +381,7 @@ impl Planner {
             relief: None,
             reliefs_since_step: [0; NUM_LEGS],
             ground_lead_m: [0.0; NUM_LEGS],
+            suspected_since_lift: [false; NUM_LEGS],
             steering: command::Steering::new(config.stride_m, config.nominal_step_ticks()),
             odometry: heading::Odometry::new(false),
             stance_load: stance_load::StanceLoad::default(),
@@ -592,6 +596,7 @@ impl Planner {
             c.lift_delay = c.ticks;
         }
         self.swing = swing;
+        self.suspected_since_lift = [false; NUM_LEGS];
         self.liftoff = self.feet;
         self.new_swing_for_stance_load();
         // A new lift: a wait cut short by a rest or a stop counts no more.
