@@ -144,6 +144,23 @@ fn command(args: &RunArgs) -> String {
     if let Some(lag) = args.bus.command_lag_ticks {
         line.push_str(&format!(" --command-lag-ticks {lag}"));
     }
+    // Whatever else decides the outcome, so that a row run through the bus
+    // (or at another read limit) reruns as it ran.
+    if args.bus.via_bus {
+        line.push_str(" --via-bus");
+    }
+    if let Some(ms) = args.bus.latency_timer_ms {
+        line.push_str(&format!(" --latency-timer-ms {ms}"));
+    }
+    if let Some(n) = args.reads_per_tick {
+        line.push_str(&format!(" --reads-per-tick {n}"));
+    }
+    if let Some(s) = args.time_limit {
+        line.push_str(&format!(" --time-limit {s}"));
+    }
+    if args.heading_hold {
+        line.push_str(" --heading-hold");
+    }
     if args.end_when_stuck {
         line.push_str(" --end-when-stuck");
     }
@@ -682,6 +699,39 @@ mod tests {
                 .all(|j| matches!(j.gait, GaitKind::Adaptive | GaitKind::Regular))
         );
         assert_eq!((all[0].seed, all[all.len() - 1].seed), (1, 2));
+    }
+
+    #[test]
+    fn a_row_reruns_through_the_bus_and_at_the_read_limit_it_ran_with() {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            run: RunArgs,
+        }
+        let cli = <Cli as clap::Parser>::try_parse_from([
+            "run",
+            "--scenario",
+            "flat",
+            "--randomize",
+            "3",
+            "--via-bus",
+            "--latency-timer-ms",
+            "1",
+            "--reads-per-tick",
+            "18",
+            "--time-limit",
+            "30",
+            "--heading-hold",
+            "--end-when-stuck",
+        ])
+        .unwrap();
+        let line = command(&cli.run);
+        let tail = line.split_once(" run ").unwrap().1;
+        assert_eq!(
+            tail,
+            "--scenario flat --gait adaptive --randomize 3 --via-bus --latency-timer-ms 1 \
+             --reads-per-tick 18 --time-limit 30 --heading-hold --end-when-stuck"
+        );
     }
 
     #[test]
