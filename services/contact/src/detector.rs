@@ -449,7 +449,7 @@ impl Detector {
         let guessed = !t.joined_late && t.free_air.is_empty() && unmoved.is_some();
         let learned = if t.joined_late {
             JOINED_LATE_LAG_PER_STEP * goal_step.max(0.0)
-        } else if let (true, Some(unmoved)) = (guessed, unmoved) {
+        } else if let Some(unmoved) = unmoved.filter(|_| guessed) {
             // No free reading of this descent yet: a free femur trails the
             // step it cannot have travelled by about a threshold. (Taking
             // the reading itself for free lag, a descent that met a block

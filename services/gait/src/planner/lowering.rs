@@ -192,12 +192,12 @@ impl Planner {
         landed[leg.index()] = true;
         self.reliefs_since_step[leg.index()] = 0;
         self.landed_for_stance_load(leg);
-        if let Some(z) = expected_z {
-            self.chooser.observe_landing(foot.z - z);
+        // How far above the ground the standing feet expected it stands.
+        let surprise_m = expected_z.map(|z| foot.z - z);
+        if let Some(s) = surprise_m {
+            self.chooser.observe_landing(s);
         }
-        self.ground_lead_m[leg.index()] = expected_z
-            .map_or(0.0, |z| foot.z - z)
-            .clamp(0.0, MAX_GROUND_LEAD_M);
+        self.ground_lead_m[leg.index()] = surprise_m.unwrap_or(0.0).clamp(0.0, MAX_GROUND_LEAD_M);
         self.events.push(PlannerEvent::Landed {
             tick,
             leg,
