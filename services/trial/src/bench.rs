@@ -54,6 +54,18 @@ pub struct BenchArgs {
     /// Print one self-contained trial command per line and exit.
     #[arg(long)]
     list: bool,
+    /// Every trial through the bus master on the virtual AX-12A chain, as a
+    /// real robot walks (`hexapod-trial run --via-bus`). These trials run in
+    /// real time, about a minute each: give `--jobs` no more than half the
+    /// cores, or the physics falls behind the wall clock.
+    #[arg(long)]
+    via_bus: bool,
+    /// The USB adapter latency timer of the servo side (`hexapod-trial run
+    /// --latency-timer-ms`): through the bus, 16 ms (the FTDI default, two
+    /// reads a tick) unless given; the direct simulator's read moments
+    /// otherwise.
+    #[arg(long, value_parser = crate::parse_latency_timer_ms)]
+    latency_timer_ms: Option<f64>,
 }
 
 /// One trial of the benchmark.
@@ -107,10 +119,11 @@ fn run_args(job: &Job, args: &BenchArgs) -> RunArgs {
         log_dir: None,
         truth_csv: None,
         kill: Vec::new(),
-        // The direct simulator at the FTDI default latency (two reads a tick).
+        // The FTDI default latency (two reads a tick) unless given; the
+        // direct simulator unless the bus is asked for.
         bus: BusArgs {
-            via_bus: false,
-            latency_timer_ms: None,
+            via_bus: args.via_bus,
+            latency_timer_ms: args.latency_timer_ms,
             command_lag_ticks: args.command_lag_ticks,
         },
         randomize: Some(job.seed),
@@ -242,6 +255,9 @@ fn split_csv(line: &str) -> Vec<String> {
 pub struct Row {
     scenario: String,
     gait: String,
+    /// The servo side the trial ran on, from its rerun command: "direct",
+    /// or "bus 16 ms" (the latency timer) through the bus master.
+    servo_path: String,
     substeps: String,
     solver_iterations: String,
     success: bool,
@@ -320,6 +336,7 @@ fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
     Ok(Row {
         scenario: get("scenario").to_string(),
         gait: get("gait").to_string(),
+        servo_path: servo_path(get("rerun")),
         substeps: get("substeps").to_string(),
         solver_iterations: get("solver_iterations").to_string(),
         success: flag("success")?,
@@ -337,6 +354,25 @@ fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
             .map_err(|e| bad("overload_shutdowns", &e))?,
         landing_torques_frac,
     })
+}
+
+/// The servo side named by a row's rerun command: "bus L ms" with
+/// `--via-bus`, "direct L ms" for the direct simulator at a latency timer
+/// other than the 16 ms default (its reads a tick follow from it), else
+/// "direct".
+fn servo_path(rerun: &str) -> String {
+    let words: Vec<&str> = rerun.split_whitespace().collect();
+    let latency = words
+        .windows(2)
+        .find(|w| w[0] == "--latency-timer-ms")
+        .map_or("16", |w| w[1]);
+    if words.contains(&"--via-bus") {
+        format!("bus {latency} ms")
+    } else if latency.parse::<f64>() == Ok(16.0) {
+        "direct".into()
+    } else {
+        format!("direct {latency} ms")
+    }
 }
 
 /// Rows of CSV text; header lines (any number, as concatenated files
@@ -383,7 +419,14 @@ pub fn table(rows: &[Row]) -> String {
     let mut groups: BTreeMap<(usize, String, String, String), Vec<&Row>> = BTreeMap::new();
     let mut order: Vec<(String, String, String)> = Vec::new();
     for r in rows {
-        let key = (r.scenario.clone(), r.gait.clone(), r.physics());
+        // Through the bus (or at another latency) a gait is a row of its
+        // own, named with its servo side.
+        let gait = if r.servo_path == "direct" {
+            r.gait.clone()
+        } else {
+            format!("{}, {}", r.gait, r.servo_path)
+        };
+        let key = (r.scenario.clone(), gait, r.physics());
         let index = order.iter().position(|k| *k == key).unwrap_or_else(|| {
             order.push(key.clone());
             order.len() - 1
@@ -731,6 +774,57 @@ mod tests {
             tail,
             "--scenario flat --gait adaptive --randomize 3 --via-bus --latency-timer-ms 1 \
              --reads-per-tick 18 --time-limit 30 --heading-hold --end-when-stuck"
+        );
+    }
+
+    #[test]
+    fn a_bench_through_the_bus_runs_every_trial_there_and_tables_it_apart() {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            bench: BenchArgs,
+        }
+        let cli = <Cli as clap::Parser>::try_parse_from([
+            "bench",
+            "--trials",
+            "1",
+            "--gaits",
+            "adaptive",
+            "--via-bus",
+            "--latency-timer-ms",
+            "1",
+        ])
+        .unwrap();
+        let all = jobs(&cli.bench).unwrap();
+        let run = run_args(&all[0], &cli.bench);
+        assert!(run.bus.via_bus);
+        assert_eq!(run.bus.latency_timer_ms, Some(1.0));
+        assert!(command(&run).contains(" --via-bus --latency-timer-ms 1 "));
+        // Rows through the bus, at either latency, and direct ones group
+        // apart; the rerun command says which is which.
+        let direct = row("flat", true, 0.011, "0.1");
+        let bus_16 = direct.replace(" --csv-row", " --via-bus --csv-row");
+        let bus_1 = direct.replace(" --csv-row", " --via-bus --latency-timer-ms 1 --csv-row");
+        let direct_1 = direct.replace(" --csv-row", " --latency-timer-ms 1 --csv-row");
+        let text = format!("{direct}\n{bus_16}\n{bus_1}\n{direct_1}\n{bus_16}\n");
+        let table = table(&parse_rows("t.csv", &text).unwrap());
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines.len(), 6, "{table}");
+        assert!(
+            lines[2].starts_with("| flat | adaptive | 6 | 1 |"),
+            "{table}"
+        );
+        assert!(
+            lines[3].starts_with("| flat | adaptive, bus 16 ms | 6 | 2 |"),
+            "{table}"
+        );
+        assert!(
+            lines[4].starts_with("| flat | adaptive, bus 1 ms | 6 | 1 |"),
+            "{table}"
+        );
+        assert!(
+            lines[5].starts_with("| flat | adaptive, direct 1 ms | 6 | 1 |"),
+            "{table}"
         );
     }
 

@@ -166,7 +166,7 @@ fn servo_side(bus: &BusArgs, reads_per_tick: Option<u8>) -> Result<(f64, usize),
     }
 }
 
-fn parse_latency_timer_ms(text: &str) -> Result<f64, String> {
+pub(crate) fn parse_latency_timer_ms(text: &str) -> Result<f64, String> {
     let ms: f64 = text.parse().map_err(|e| format!("{e}"))?;
     let range = hexapod_dynamixel::bus_timing::LATENCY_TIMER_RANGE_MS;
     if !range.contains(&ms) {
