@@ -328,6 +328,7 @@ pub struct SimTruthRec {
     pub shin_contact: bool,
     pub foot_slip_m: Vec<f32>,
     pub foot_position_m: Vec<Vec3>,
+    pub fewest_feet_down: u8,
 }
 
 impl From<&SimTruth> for SimTruthRec {
@@ -346,6 +347,7 @@ impl From<&SimTruth> for SimTruthRec {
             shin_contact,
             foot_slip_m,
             foot_position_m,
+            fewest_feet_down,
         } = t;
         SimTruthRec {
             tick: *tick,
@@ -361,6 +363,7 @@ impl From<&SimTruth> for SimTruthRec {
             shin_contact: shin_contact.get(),
             foot_slip_m: foot_slip_m.to_vec(),
             foot_position_m: foot_position_m.iter().map(|&p| p.into()).collect(),
+            fewest_feet_down: *fewest_feet_down,
         }
     }
 }

@@ -12,5 +12,6 @@ pub mod servo_drive;
 pub mod servo_model;
 pub mod servo_registers;
 pub mod stand;
+pub mod support;
 pub mod terrain;
 pub mod world;

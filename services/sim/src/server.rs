@@ -442,5 +442,6 @@ pub fn sim_truth(world: &World, tick: u64, truth: &TickTruth) -> SimTruth {
         shin_contact: truth.shin_contact.into(),
         foot_slip_m: truth.foot_slip_m,
         foot_position_m: truth.foot_position_m,
+        fewest_feet_down: truth.fewest_feet_down as u8,
     }
 }

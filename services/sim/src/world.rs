@@ -4,6 +4,7 @@
 use crate::robot_body::{self, RobotHandles};
 use crate::servo_drive::{self, MotorSetting};
 use crate::servo_model::{ServoModel, Thermal};
+use crate::support::SupportCount;
 use crate::terrain;
 use hexapod_model::ax12;
 use hexapod_model::legs::{LegId, NUM_JOINTS, NUM_LEGS};
@@ -57,9 +58,8 @@ impl Default for PhysicsSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TickTruth {
     pub foot_force_n: [[f32; 3]; NUM_LEGS],
-    /// Each foot in contact at the end of the tick (its last physics step):
-    /// support as the judge counts it. A touch in one step of a swing that
-    /// lifts off again is not support.
+    /// Each foot in contact at the end of the tick (its last physics step).
+    /// A touch in one step of a swing that lifts off again is not support.
     pub foot_contact: [bool; NUM_LEGS],
     /// Body and shins: touching in any step of the tick (a fault, counted
     /// however briefly it lasted).
@@ -73,6 +73,9 @@ pub struct TickTruth {
     pub foot_slip_m: [f32; NUM_LEGS],
     /// Each foot's centre in the world at the end of the tick.
     pub foot_position_m: [[f32; 3]; NUM_LEGS],
+    /// The fewest feet down in any physics step of the tick
+    /// (`support::SupportCount`): support as the judge counts it.
+    pub fewest_feet_down: usize,
 }
 
 /// Sums over the physics steps of a tick being simulated.
@@ -134,6 +137,8 @@ pub struct World {
     rapier_time: std::time::Duration,
     /// Each foot's centre and whether it touched, at the last tick's end.
     feet_at_tick_end: [([f32; 3], bool); NUM_LEGS],
+    /// Feet down step by step, for the judge's support count.
+    support: SupportCount,
 }
 
 /// Gap left under the lowest foot when the robot is placed, so that it
@@ -212,6 +217,7 @@ impl World {
             steps: 0,
             rapier_time: std::time::Duration::ZERO,
             feet_at_tick_end: [([0.0; 3], false); NUM_LEGS],
+            support: SupportCount::new(settings.substeps),
         };
         world.configure_servo_dofs();
         let angles: Vec<f64> = stance.iter().flatten().copied().collect();
@@ -493,6 +499,7 @@ impl World {
             // Overwritten each step: the last step's state stands.
             tick.truth.foot_contact[leg] = touching;
         }
+        self.support.step(&tick.truth.foot_contact);
         tick.truth.body_contact |= self.contact_impulse(self.handles.body_collider).1;
         tick.truth.shin_contact |= self
             .handles
@@ -515,6 +522,7 @@ impl World {
         let dt = f64::from(self.physics.integration_parameters.dt);
         let steps = tick.steps.max(1) as f64;
         let mut truth = tick.truth;
+        truth.fewest_feet_down = self.support.end_tick();
         self.time_s += TICK_S;
         for (force, sum) in truth.foot_force_n.iter_mut().zip(tick.force_sum) {
             *force = sum.map(|f| (f / (dt * steps)) as f32);

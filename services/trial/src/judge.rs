@@ -3,7 +3,7 @@
 use hexapod_ipc::messages::{JointCommand, ServoState, SimTruth};
 use hexapod_model::TICK_S;
 use hexapod_model::kinematics::JointKind;
-use hexapod_model::legs::{LegId, NUM_JOINTS, joint_index};
+use hexapod_model::legs::{LegId, NUM_JOINTS, NUM_LEGS, joint_index};
 use hexapod_model::robot::RobotModel;
 use hexapod_model::scenario::{Scenario, Waypoint};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -247,7 +247,9 @@ impl Judge {
         }
         if truth.time_s >= SETTLE_S {
             // (Per simulator run: a restarted robot stands up again.)
-            let support = truth.foot_contact.iter().filter(|&&c| c.get()).count() as u32;
+            // The fewest feet down in any physics step of the tick, not
+            // only at its end: a foot that lets go inside a tick counts.
+            let support = u32::from(truth.fewest_feet_down).min(NUM_LEGS as u32);
             self.min_support_legs = self.min_support_legs.min(support);
             self.ticks_by_feet_down[support as usize] += 1;
             for leg in LegId::ALL {
@@ -574,7 +576,8 @@ impl GoalJumps {
 
 /// Ground truth of every tick as CSV: time, body pose (roll/pitch/yaw in
 /// degrees), foot contacts and normal forces, femur torques, how far each
-/// foot slid in the tick and where it is (x, y).
+/// foot slid in the tick and where it is (x, y), and the fewest feet down
+/// in any physics step of the tick.
 pub struct TruthCsv {
     out: std::io::BufWriter<std::fs::File>,
 }
@@ -591,6 +594,7 @@ impl TruthCsv {
                 ",{leg}_contact,{leg}_force_n,{leg}_femur_torque_nm,{leg}_slip_mm,{leg}_x_m,{leg}_y_m"
             ));
         }
+        header.push_str(",fewest_feet_down");
         writeln!(out, "{header}").map_err(|e| e.to_string())?;
         Ok(Self { out })
     }
@@ -621,6 +625,7 @@ impl TruthCsv {
                 t.foot_slip_m[leg.index()] * 1e3
             ));
         }
+        line.push_str(&format!(",{}", t.fewest_feet_down));
         writeln!(self.out, "{line}").map_err(|e| e.to_string())
     }
 }
@@ -743,19 +748,19 @@ mod tests {
     #[test]
     fn ticks_are_counted_by_feet_down_after_the_settling_time() {
         let mut j = judge(true);
-        // Ticks 61-100 (40 past the settling): six feet down, but RM in
-        // the air on every fourth and RM and LM on every tenth.
+        // Ticks 61-100 (40 past the settling): six feet down at each tick's
+        // end, but one foot let go inside every fourth tick and two inside
+        // every tenth: the fewest feet in the tick count.
         for tick in 0..=100u64 {
             let mut t = at(tick, tick as f64 / 100.0, 0.0, 0.0);
             for c in t.foot_contact.iter_mut() {
                 *c = true.into();
             }
             if tick % 4 == 0 {
-                t.foot_contact[LegId::RM.index()] = false.into();
+                t.fewest_feet_down = 5;
             }
             if tick % 10 == 0 {
-                t.foot_contact[LegId::RM.index()] = false.into();
-                t.foot_contact[LegId::LM.index()] = false.into();
+                t.fewest_feet_down = 4;
             }
             j.observe(&t);
         }

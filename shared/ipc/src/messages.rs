@@ -513,6 +513,11 @@ pub struct SimTruth {
     pub foot_slip_m: [f32; NUM_LEGS],
     /// Each foot's centre in the world at the end of the tick.
     pub foot_position_m: [[f32; 3]; NUM_LEGS],
+    /// The fewest feet down in any physics step of the tick (a foot is
+    /// down until the terrain has not pushed on it for a quarter of a
+    /// tick): support as the judge counts it, so that a foot that lets go
+    /// inside a tick is seen (`foot_contact` is the last step's).
+    pub fewest_feet_down: u8,
 }
 
 impl SimTruth {
@@ -534,6 +539,7 @@ impl SimTruth {
             shin_contact: false.into(),
             foot_slip_m: [0.0; NUM_LEGS],
             foot_position_m: [[0.0; 3]; NUM_LEGS],
+            fewest_feet_down: NUM_LEGS as u8,
         }
     }
 }
