@@ -1,19 +1,23 @@
 //! Support as the judge counts it: the feet down in each physics step, a
-//! foot counting as down until the terrain has not pushed on it for a
-//! quarter of a tick. A foot that lets go inside a tick is seen (the tick's
-//! last step alone missed it); a gap of a step or two, which the solver
-//! leaves under a lightly loaded foot, is not a let-go.
+//! foot counting as down until the terrain has not pushed on it for
+//! `LET_GO_S`. A foot that lets go inside a tick is seen (the tick's last
+//! step alone missed it, and took a foot the solver left unpushed for that
+//! one step for a let-go).
 
+use hexapod_model::TICK_S;
 use hexapod_model::legs::NUM_LEGS;
 
-/// A foot has let go once nothing has pushed on it for this share of a
-/// tick (3 of the default 11 physics steps, 9 ms). Shorter gaps are the
-/// solver's: at 1 solver iteration a lightly loaded foot (0.7 N median)
-/// misses single steps, and counted step by step the flat walk stood below
-/// five feet in 9.6 % of its ticks against 1.6 % at 4 iterations; with
-/// this span 3.1 and 1.4 %, the blocks 8.9 and 8.4 % (at each tick's end
-/// alone: 5.8 and 6.7 %, the let-gos inside a tick unseen).
-pub const LET_GO_TICK_FRACTION: f64 = 0.25;
+/// A foot has let go once nothing has pushed on it for this long (5 of
+/// the default 11 physics steps a tick). In 15 ms a body corner without
+/// its foot falls at most g t^2 / 2 = 1.1 mm, less than a standing femur's
+/// compliance sag. Shorter gaps are mostly the solver's: at 1 solver
+/// iteration a lightly loaded foot misses single steps (counted step by
+/// step the flat walk stood below five feet in 9.6 % of its ticks, 1.6 % at
+/// 4 iterations), and at a 9 ms span a tripod's front foot carrying 3 N
+/// over the tick still showed gaps, three feet counted as two, where 2 or
+/// 4 iterations or 22 steps a tick showed none. With 15 ms, 1 and 4
+/// iterations agree: flat 1.6 and 1.1 %, blocks 6.5 and 7.1 %.
+pub const LET_GO_S: f64 = 0.015;
 
 /// Physics steps since each foot was last pushed on, and the fewest feet
 /// down in the tick so far.
@@ -28,7 +32,8 @@ impl SupportCount {
     /// For `substeps` physics steps a tick; every foot down at the start.
     pub fn new(substeps: usize) -> Self {
         Self {
-            let_go_steps: ((substeps as f64 * LET_GO_TICK_FRACTION).ceil() as u32).max(1),
+            let_go_steps: ((LET_GO_S / (TICK_S / substeps.max(1) as f64) - 1e-9).ceil() as u32)
+                .max(1),
             steps_unpushed: [0; NUM_LEGS],
             fewest_in_tick: NUM_LEGS,
         }
@@ -63,22 +68,23 @@ mod tests {
     }
 
     #[test]
-    fn a_foot_lets_go_after_a_quarter_tick_without_a_push() {
-        // 11 steps a tick: 2.75 -> 3 steps.
+    fn a_foot_lets_go_after_fifteen_milliseconds_without_a_push() {
+        // 11 steps a tick, 3 ms each: 5 steps.
         let mut count = SupportCount::new(11);
-        // Two steps without a push, then pushed again: still six.
-        for off in [&[2][..], &[2], &[], &[], &[]] {
+        // Four steps without a push, then pushed again: still six.
+        for off in [&[2][..], &[2], &[2], &[2], &[], &[]] {
             count.step(&pushed_except(off));
         }
         assert_eq!(count.end_tick(), 6);
-        // Three in a row: five at the third, whatever the tick's end says.
-        for off in [&[2][..], &[2], &[2], &[], &[]] {
+        // Five in a row: five at the fifth, whatever the tick's end says.
+        for off in [&[2][..], &[2], &[2], &[2], &[2], &[], &[]] {
             count.step(&pushed_except(off));
         }
         assert_eq!(count.end_tick(), 5);
-        // Two feet gone together, and one of them since the last tick.
-        for off in [&[0, 4][..], &[0, 4]] {
-            count.step(&pushed_except(off));
+        // Two feet gone together, four steps at the end of one tick and
+        // one more in the next: the gap runs on across the tick.
+        for _ in 0..4 {
+            count.step(&pushed_except(&[0, 4]));
         }
         assert_eq!(count.end_tick(), 6);
         count.step(&pushed_except(&[0, 4]));
@@ -86,9 +92,9 @@ mod tests {
     }
 
     #[test]
-    fn the_span_is_a_quarter_of_the_tick_at_any_physics_step() {
-        // 22 steps: 5.5 -> 6; 6 steps: 1.5 -> 2; 1 step: 1.
-        for (substeps, span) in [(22, 6), (6, 2), (1, 1)] {
+    fn the_span_is_fifteen_milliseconds_at_any_physics_step() {
+        // 22 steps (1.5 ms): 10; 6 steps (5.5 ms): 3; 1 step (33 ms): 1.
+        for (substeps, span) in [(22, 10), (11, 5), (6, 3), (1, 1)] {
             let mut count = SupportCount::new(substeps);
             for _ in 0..span - 1 {
                 count.step(&pushed_except(&[1]));

@@ -514,9 +514,9 @@ pub struct SimTruth {
     /// Each foot's centre in the world at the end of the tick.
     pub foot_position_m: [[f32; 3]; NUM_LEGS],
     /// The fewest feet down in any physics step of the tick (a foot is
-    /// down until the terrain has not pushed on it for a quarter of a
-    /// tick): support as the judge counts it, so that a foot that lets go
-    /// inside a tick is seen (`foot_contact` is the last step's).
+    /// down until the terrain has not pushed on it for 15 ms): support as
+    /// the judge counts it, so that a foot that lets go inside a tick is
+    /// seen (`foot_contact` is the last step's).
     pub fewest_feet_down: u8,
 }
 
