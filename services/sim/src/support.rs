@@ -32,6 +32,8 @@ impl SupportCount {
     /// For `substeps` physics steps a tick; every foot down at the start.
     pub fn new(substeps: usize) -> Self {
         Self {
+            // Less a rounding hair: 15 ms is exactly 5 steps of 3 ms, which
+            // the division leaves a hair above 5.
             let_go_steps: ((LET_GO_S / (TICK_S / substeps.max(1) as f64) - 1e-9).ceil() as u32)
                 .max(1),
             steps_unpushed: [0; NUM_LEGS],

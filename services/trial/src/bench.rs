@@ -255,9 +255,10 @@ fn split_csv(line: &str) -> Vec<String> {
 pub struct Row {
     scenario: String,
     gait: String,
-    /// The servo side the trial ran on, from its rerun command: "direct",
-    /// or "bus 16 ms" (the latency timer) through the bus master.
-    servo_path: String,
+    /// The servo side the trial ran on, from its rerun command: `None` for
+    /// the direct simulator at the default latency timer, else its name
+    /// ("bus 16 ms", "direct 1 ms").
+    servo_side: Option<String>,
     substeps: String,
     solver_iterations: String,
     success: bool,
@@ -336,7 +337,7 @@ fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
     Ok(Row {
         scenario: get("scenario").to_string(),
         gait: get("gait").to_string(),
-        servo_path: servo_path(get("rerun")),
+        servo_side: servo_side(get("rerun")),
         substeps: get("substeps").to_string(),
         solver_iterations: get("solver_iterations").to_string(),
         success: flag("success")?,
@@ -358,20 +359,20 @@ fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
 
 /// The servo side named by a row's rerun command: "bus L ms" with
 /// `--via-bus`, "direct L ms" for the direct simulator at a latency timer
-/// other than the 16 ms default (its reads a tick follow from it), else
-/// "direct".
-fn servo_path(rerun: &str) -> String {
+/// other than the default (its reads a tick follow from it), else `None`.
+fn servo_side(rerun: &str) -> Option<String> {
     let words: Vec<&str> = rerun.split_whitespace().collect();
-    let latency = words
+    let given = words
         .windows(2)
         .find(|w| w[0] == "--latency-timer-ms")
-        .map_or("16", |w| w[1]);
+        .map(|w| w[1]);
+    let latency = given.map_or(crate::DEFAULT_LATENCY_TIMER_MS.to_string(), str::to_string);
     if words.contains(&"--via-bus") {
-        format!("bus {latency} ms")
-    } else if latency.parse::<f64>() == Ok(16.0) {
-        "direct".into()
+        Some(format!("bus {latency} ms"))
     } else {
-        format!("direct {latency} ms")
+        given
+            .filter(|ms| ms.parse::<f64>() != Ok(crate::DEFAULT_LATENCY_TIMER_MS))
+            .map(|ms| format!("direct {ms} ms"))
     }
 }
 
@@ -421,10 +422,9 @@ pub fn table(rows: &[Row]) -> String {
     for r in rows {
         // Through the bus (or at another latency) a gait is a row of its
         // own, named with its servo side.
-        let gait = if r.servo_path == "direct" {
-            r.gait.clone()
-        } else {
-            format!("{}, {}", r.gait, r.servo_path)
+        let gait = match &r.servo_side {
+            None => r.gait.clone(),
+            Some(side) => format!("{}, {side}", r.gait),
         };
         let key = (r.scenario.clone(), gait, r.physics());
         let index = order.iter().position(|k| *k == key).unwrap_or_else(|| {

@@ -134,6 +134,10 @@ pub(crate) struct BusArgs {
     pub(crate) command_lag_ticks: Option<u64>,
 }
 
+/// The FTDI adapter's default latency timer: a trial's unless told
+/// otherwise (two reads a tick).
+pub(crate) const DEFAULT_LATENCY_TIMER_MS: f64 = 16.0;
+
 /// The latency timer and reads a tick of a trial: given, or from each
 /// other (the latency timer 16 ms unless more than two reads are asked
 /// for, then 1 ms; the reads as many as the latency fits).
@@ -143,7 +147,7 @@ fn servo_side(bus: &BusArgs, reads_per_tick: Option<u8>) -> Result<(f64, usize),
             .unwrap_or(if reads_per_tick.is_some_and(|r| r > 2) {
                 1.0
             } else {
-                16.0
+                DEFAULT_LATENCY_TIMER_MS
             });
     let timing = hexapod_dynamixel::bus_timing::BusTiming {
         baud: 1_000_000,
