@@ -73,6 +73,9 @@ pub struct BusMaster {
     goals_units: [u16; NUM_JOINTS],
     present: [bool; NUM_JOINTS],
     relax_mask: u32,
+    /// Torque limits in force (the robot file's after configuration): a
+    /// command's new limits are written when they differ.
+    torque_limit_units: [u16; NUM_JOINTS],
     last_error_bits: [u8; NUM_JOINTS],
     /// Consecutive ticks in which a servo was tried and did not answer.
     failed_ticks: [u32; NUM_JOINTS],
@@ -106,6 +109,7 @@ impl BusMaster {
             unresponsive: Flag::TRUE,
             ..ServoReading::unread()
         };
+        let configured_limit_units = robot.servo.torque_limit_units;
         let mut master = BusMaster {
             link,
             robot,
@@ -123,6 +127,7 @@ impl BusMaster {
             goals_units: [ax12::CENTRE_UNITS; NUM_JOINTS],
             present: [false; NUM_JOINTS],
             relax_mask: 0,
+            torque_limit_units: [configured_limit_units; NUM_JOINTS],
             last_error_bits: [0; NUM_JOINTS],
             failed_ticks: [0; NUM_JOINTS],
             reported_gone: [false; NUM_JOINTS],
@@ -570,9 +575,17 @@ impl BusMaster {
         }
         if let Some(c) = command {
             report.rejected_goals = self.apply_command(c).len();
+            let limits = std::array::from_fn(|j| {
+                c.torque_limit_for(
+                    j,
+                    self.robot.servo.torque_limit_units,
+                    self.torque_limit_units[j],
+                )
+            });
             if c.relax_mask != self.relax_mask {
-                self.set_torque_mask(c.relax_mask);
+                self.set_torque_mask(c.relax_mask, &limits);
             }
+            self.set_torque_limits(&limits);
             self.read_list = c.reads().iter().map(|&j| usize::from(j)).collect();
         }
         self.goals_written_at = Instant::now();
@@ -640,7 +653,7 @@ impl BusMaster {
     /// Torque on or off per the mask, for the servos whose state changes:
     /// one SYNC_WRITE, which no servo answers (unicast WRITEs back to back
     /// would have every servo answer at once on the half-duplex bus).
-    fn set_torque_mask(&mut self, mask: u32) {
+    fn set_torque_mask(&mut self, mask: u32, limits: &[u16; NUM_JOINTS]) {
         let entries: Vec<(u8, Vec<u8>)> = (0..NUM_JOINTS)
             .filter(|&j| self.present[j] && (self.relax_mask ^ mask) & (1 << j) != 0)
             .map(|j| (self.robot.servo_id(j), vec![u8::from(mask & (1 << j) == 0)]))
@@ -658,23 +671,52 @@ impl BusMaster {
         }
         // Torque back on also rewrites the torque limit: that is what ends
         // an Alarm Shutdown, which leaves the limit at 0 (e-manual).
-        let limit = self.robot.servo.torque_limit_units.to_le_bytes().to_vec();
-        let enabled: Vec<(u8, Vec<u8>)> = (0..NUM_JOINTS)
+        let enabled: Vec<usize> = (0..NUM_JOINTS)
             .filter(|&j| self.present[j] && self.relax_mask & !mask & (1 << j) != 0)
-            .map(|j| (self.robot.servo_id(j), limit.clone()))
             .collect();
-        if !enabled.is_empty() {
-            let sync = Instruction::SyncWrite {
-                address: reg::TORQUE_LIMIT.address,
-                length: 2,
-                entries: enabled,
-            };
-            if let Err(e) = self.link.send(BROADCAST_ID, &sync) {
-                eprintln!("hexapod-bus: torque limit SYNC_WRITE failed: {e}");
-                return;
-            }
+        if !self.write_torque_limits(&enabled, limits) {
+            return;
         }
         self.relax_mask = mask;
+    }
+
+    /// The command's torque limits, for the servos with torque on whose
+    /// limit changed (a gait caps a femur while its foot feels for the
+    /// ground): one SYNC_WRITE. A relaxed servo gets its limit when its
+    /// torque comes back.
+    fn set_torque_limits(&mut self, limits: &[u16; NUM_JOINTS]) {
+        let changed: Vec<usize> = (0..NUM_JOINTS)
+            .filter(|&j| {
+                self.present[j]
+                    && self.relax_mask & (1 << j) == 0
+                    && limits[j] != self.torque_limit_units[j]
+            })
+            .collect();
+        self.write_torque_limits(&changed, limits);
+    }
+
+    /// Torque Limit of `joints` to `limits` in one SYNC_WRITE, which no
+    /// servo answers. False if it could not be sent.
+    fn write_torque_limits(&mut self, joints: &[usize], limits: &[u16; NUM_JOINTS]) -> bool {
+        if joints.is_empty() {
+            return true;
+        }
+        let sync = Instruction::SyncWrite {
+            address: reg::TORQUE_LIMIT.address,
+            length: 2,
+            entries: joints
+                .iter()
+                .map(|&j| (self.robot.servo_id(j), limits[j].to_le_bytes().to_vec()))
+                .collect(),
+        };
+        if let Err(e) = self.link.send(BROADCAST_ID, &sync) {
+            eprintln!("hexapod-bus: torque limit SYNC_WRITE failed: {e}");
+            return false;
+        }
+        for &j in joints {
+            self.torque_limit_units[j] = limits[j];
+        }
+        true
     }
 
     /// Error bits and unresponsive servos, logged once per change.
@@ -878,6 +920,50 @@ mod tests {
             assert_eq!(enabled, u16::from(j >= 9), "joint {j}");
             assert_eq!(state.servos[j].torque_enabled.get(), j >= 9);
         }
+    }
+
+    #[test]
+    fn commanded_torque_limits_reach_their_servos_and_a_relaxed_one_gets_it_back_on() {
+        // A robot file that allows 800 of 1023.
+        let mut robot = RobotModel::default();
+        robot.servo.torque_limit_units = 800;
+        let full = robot.servo.torque_limit_units;
+        let rig = rig("limits", Faults::default(), |_| {});
+        let link = crate::link::open(rig.link.to_str().unwrap(), 1_000_000).unwrap();
+        let mut master = BusMaster::start(link, robot.clone(), &config()).unwrap();
+        master.hold_posture().unwrap();
+        let limit_of = |j: usize| {
+            let chain = rig.chain.lock().unwrap();
+            let id = robot.servo_id(j);
+            chain
+                .servos
+                .iter()
+                .find(|s| s.id() == id)
+                .unwrap()
+                .get(reg::TORQUE_LIMIT)
+        };
+        // Femur 1 capped at half drive; the others asked for full drive,
+        // more than the robot file allows (kept at its limit); femur 7
+        // sent 0 (refused).
+        let mut command = hold(&master, &[]);
+        command.torque_limit_units[1] = 512;
+        command.torque_limit_units[7] = 0;
+        master.tick(Some(&command), within(30));
+        for j in 0..NUM_JOINTS {
+            assert_eq!(limit_of(j), if j == 1 { 512 } else { full }, "joint {j}");
+        }
+        // Relaxed while its cap changes: written only with the torque back on.
+        command.relax_mask = 1 << 1;
+        command.torque_limit_units[1] = 300;
+        master.tick(Some(&command), within(30));
+        assert_eq!(limit_of(1), 512);
+        command.relax_mask = 0;
+        master.tick(Some(&command), within(30));
+        assert_eq!(limit_of(1), 300);
+        // Full drive again: the robot file's limit.
+        command.torque_limit_units[1] = 1023;
+        master.tick(Some(&command), within(30));
+        assert_eq!(limit_of(1), full);
     }
 
     #[test]

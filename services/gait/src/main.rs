@@ -176,6 +176,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
         walk_status.send(planner.walk_status(state.tick, mode))?;
         let mut command = JointCommand::new(state.tick, out.goals_rad, &out.reads);
         command.relax_mask = out.relax_mask;
+        command.torque_limit_units = out.torque_limit_units;
         commands.send(command)?;
         Ok(())
     })?;

@@ -118,6 +118,7 @@ pub struct JointCommandRec {
     /// Only the requested reads (`read_list[..read_count]`).
     pub reads: Vec<u8>,
     pub relax_mask: u32,
+    pub torque_limit_units: Vec<u16>,
     pub sender_pid: u32,
 }
 
@@ -129,6 +130,7 @@ impl From<&JointCommand> for JointCommandRec {
             read_list: _,
             read_count: _,
             relax_mask,
+            torque_limit_units,
             sender_pid,
         } = c;
         JointCommandRec {
@@ -136,6 +138,7 @@ impl From<&JointCommand> for JointCommandRec {
             goal_rad: goal_rad.to_vec(),
             reads: c.reads().to_vec(),
             relax_mask: *relax_mask,
+            torque_limit_units: torque_limit_units.to_vec(),
             sender_pid: *sender_pid,
         }
     }

@@ -97,6 +97,9 @@ struct ServoSide<'w> {
     /// torque back (Torque Enable and the torque limit written, as the
     /// bus master does).
     relax_mask: u32,
+    /// The torque limit last written to each servo from a command (the
+    /// robot file's at start): a new one is written when it changes.
+    torque_limit_units: [u16; NUM_JOINTS],
     bus_timing: BusTiming,
     readout: Readout,
     states: Output<ServoState>,
@@ -152,6 +155,7 @@ impl<'w> ServoSide<'w> {
             chain,
             supply_dv,
             relax_mask: 0,
+            torque_limit_units: [robot.servo.torque_limit_units; NUM_JOINTS],
             bus_timing,
             readout: Readout::new(reads_per_tick),
             states: ipc.output(&SERVO_STATE)?,
@@ -262,16 +266,23 @@ impl<'w> ServoSide<'w> {
             };
             servo.set(reg::GOAL_POSITION, goal_raw);
             servo.set(reg::TORQUE_ENABLE, u16::from(!relaxed));
-            if was_relaxed && !relaxed {
-                // Torque back on: the torque limit too, which ends an
-                // Alarm Shutdown (e-manual, Torque Limit).
+            let limit = command.torque_limit_for(
+                j,
+                robot.servo.torque_limit_units,
+                self.torque_limit_units[j],
+            );
+            // Written as the bus master writes it: when it changes on a
+            // servo with torque, and with the torque back on, which ends an
+            // Alarm Shutdown (e-manual, Torque Limit).
+            if !relaxed && (was_relaxed || limit != self.torque_limit_units[j]) {
                 servo.handle(
                     robot.servo_id(j),
                     &Instruction::Write {
                         address: reg::TORQUE_LIMIT.address,
-                        data: robot.servo.torque_limit_units.to_le_bytes().to_vec(),
+                        data: limit.to_le_bytes().to_vec(),
                     },
                 );
+                self.torque_limit_units[j] = limit;
             }
         }
         self.relax_mask = command.relax_mask;

@@ -226,11 +226,28 @@ pub struct JointCommand {
     pub read_count: u8,
     /// Bit i set: torque of joint i off (the servo goes limp).
     pub relax_mask: u32,
+    /// Per joint, the most drive it may give, in the Torque Limit
+    /// register's units (1..=1023 of full drive); the servo side never
+    /// goes above the robot file's limit. `JointCommand::new` leaves every
+    /// joint at full drive; a gait caps a swing femur so that a foot met
+    /// late is pressed no harder than the cap. 0 is refused (torque off is
+    /// `relax_mask`'s job): the previous limit is kept.
+    pub torque_limit_units: [u16; NUM_JOINTS],
     /// Process that sent it (a restarted planner shows as a new one).
     pub sender_pid: u32,
 }
 
 impl JointCommand {
+    /// The torque limit joint `j` is to have: the commanded one, never above
+    /// `ceiling_units` (the robot file's); a commanded 0 keeps
+    /// `previous_units` (torque off is the relax mask's job).
+    pub fn torque_limit_for(&self, j: usize, ceiling_units: u16, previous_units: u16) -> u16 {
+        match self.torque_limit_units[j] {
+            0 => previous_units,
+            units => units.min(ceiling_units),
+        }
+    }
+
     /// The requested read list.
     pub fn reads(&self) -> &[u8] {
         &self.read_list[..usize::from(self.read_count).min(MAX_READS)]
@@ -247,6 +264,7 @@ impl JointCommand {
             read_list,
             read_count: count as u8,
             relax_mask: 0,
+            torque_limit_units: [hexapod_model::ax12::MAX_TORQUE_LIMIT_UNITS; NUM_JOINTS],
             sender_pid: std::process::id(),
         }
     }

@@ -15,6 +15,8 @@ use serde::{Deserialize, Serialize};
 
 /// Highest position the AX-12A accepts.
 pub const MAX_POSITION_UNITS: u16 = 1023;
+/// Full drive in the Torque Limit register (1/1023 of full drive a unit).
+pub const MAX_TORQUE_LIMIT_UNITS: u16 = 1023;
 /// Unit that corresponds to 0 rad.
 pub const CENTRE_UNITS: u16 = 512;
 /// Radians per position unit: 300 degrees over 1024 units.

@@ -10,7 +10,8 @@ use super::pattern::{self, members};
 use super::{GaitKind, Planner, PlannerEvent, Stage, Step};
 use hexapod_ipc::messages::{ContactState, NEVER, ServoState};
 use hexapod_model::ax12;
-use hexapod_model::legs::{LegId, NUM_LEGS};
+use hexapod_model::kinematics::JointKind;
+use hexapod_model::legs::{LegId, NUM_JOINTS, NUM_LEGS, joint_index};
 use hexapod_model::plane::Plane;
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -221,7 +222,7 @@ impl Planner {
     /// p95 0.41-0.44 of stall, against 0.26-0.31 within 1 cm); the leg's
     /// own last landing ended the fast descent above half of them, at 3.5
     /// mm more of small steps a landing.
-    fn fast_until_z(&self, leg: LegId, expected_z: f64) -> f64 {
+    pub(super) fn fast_until_z(&self, leg: LegId, expected_z: f64) -> f64 {
         expected_z + self.config.fast_down_clearance_m + self.ground_lead_m[leg.index()]
     }
 
@@ -248,9 +249,39 @@ impl Planner {
         cfg.down_step_m
     }
 
+    /// Each joint's torque limit this tick: full drive but for the femurs
+    /// of a sensing gait's swing legs that feel for the ground, from
+    /// `landing_cap_height_m` above the end of their fast steps down.
+    pub(super) fn torque_limits(&self) -> [u16; NUM_JOINTS] {
+        let full = ax12::MAX_TORQUE_LIMIT_UNITS;
+        let mut limits = [full; NUM_JOINTS];
+        let Stage::Down { landed, .. } = &self.stage else {
+            return limits;
+        };
+        let cfg = self.config;
+        // The open-loop gaits and a step back to the default stance feel
+        // for nothing: they are driven to their heights as ever.
+        if !self.senses() || self.to_stance.is_some() {
+            return limits;
+        }
+        let cap = (cfg.landing_torque_limit_frac.clamp(0.0, 1.0) * f64::from(full)).round() as u16;
+        let ground = self.standing_plane();
+        for leg in members(&self.swing) {
+            let foot = self.feet[leg.index()];
+            let near = ground.as_ref().is_none_or(|g| {
+                foot.z
+                    < self.fast_until_z(leg, g.height_at(foot.x, foot.y)) + cfg.landing_cap_height_m
+            });
+            if !landed[leg.index()] && near {
+                limits[joint_index(leg, JointKind::Femur)] = cap.max(1);
+            }
+        }
+        limits
+    }
+
     /// The plane through the feet that are not swinging (body frame): the
     /// ground a swing foot expects.
-    fn standing_plane(&self) -> Option<Plane> {
+    pub(super) fn standing_plane(&self) -> Option<Plane> {
         let standing: Vec<Vector3<f64>> = LegId::ALL
             .iter()
             .filter(|l| !self.swing[l.index()])
@@ -430,6 +461,41 @@ mod tests {
         let z = descend_from(&mut p, 0.05, 0.045, 30);
         let until = clearance + super::MAX_GROUND_LEAD_M;
         assert!(z < 0.045 - down_step - 1e-6 && z >= until - 1e-12, "{z}");
+    }
+
+    #[test]
+    fn a_swing_femur_is_capped_while_it_feels_for_the_ground_near_it() {
+        let full = hexapod_model::ax12::MAX_TORQUE_LIMIT_UNITS;
+        let down = Stage::Down {
+            since_tick: 10,
+            landed: NONE,
+        };
+        for (kind, capped) in [(GaitKind::Adaptive, 512), (GaitKind::Regular, full)] {
+            let (mut p, leg) = lowering(kind, 0.045);
+            let femur = joint_index(leg, JointKind::Femur);
+            // Lifting: no cap anywhere.
+            assert_eq!(p.torque_limits(), [full; NUM_JOINTS]);
+            p.stage = down.clone();
+            // 4.5 cm up, above 0.75 + 2 cm: still speeding up, uncapped.
+            assert_eq!(p.torque_limits(), [full; NUM_JOINTS]);
+            // 2.5 cm up: half of full drive (0.5 x 1023, rounded), the
+            // sensing gait only, its swing femur only.
+            p.feet[leg.index()].z -= 0.02;
+            let limits = p.torque_limits();
+            assert_eq!(limits[femur], capped, "{kind:?}");
+            assert!(
+                limits
+                    .iter()
+                    .enumerate()
+                    .all(|(j, &l)| j == femur || l == full)
+            );
+            // Landed: full drive again, to carry its share.
+            p.stage = Stage::Down {
+                since_tick: 10,
+                landed: pattern::set_of(&[leg]),
+            };
+            assert_eq!(p.torque_limits(), [full; NUM_JOINTS]);
+        }
     }
 
     #[test]

@@ -83,6 +83,18 @@ pub struct GaitConfig {
     /// Fast lowering ends this far above that plane; the small steps take
     /// over from there.
     pub fast_down_clearance_m: f64,
+    /// A sensing gait's swing femur gives at most this fraction of full
+    /// drive (its Torque Limit) while its foot feels for the ground, so a
+    /// foot met before the detector declares it presses no harder. A femur
+    /// following the fast steps (16 units a tick, 0.4 of the no-load
+    /// speed) needs a duty of about 0.4 once at speed; 0.5 leaves it its
+    /// pace. 1 turns the cap off.
+    pub landing_torque_limit_frac: f64,
+    /// The cap starts this far above the end of the fast steps: higher up
+    /// the femur is still speeding up from the swing forward and needs
+    /// more than the cap (capped from the lift height, the benchmark's
+    /// median speeds fell 3-4 %).
+    pub landing_cap_height_m: f64,
     /// Swing moves of the gaits paced by the servos' speed go no faster, at
     /// any joint, than this fraction of the no-load speed (59 rpm).
     pub swing_speed_fraction: f64,
@@ -127,6 +139,8 @@ impl GaitConfig {
             fast_down_step_m: 0.0075,
             fast_down_max_femur_units: 16.0,
             fast_down_clearance_m: 0.0075,
+            landing_torque_limit_frac: 0.5,
+            landing_cap_height_m: 0.02,
             swing_speed_fraction: 0.85,
             shift_speed_fraction: 0.85,
             min_move_ticks: 2,
@@ -275,6 +289,8 @@ pub struct Output {
     pub events: Vec<PlannerEvent>,
     /// Bit i set: torque of joint i off this tick (see `health`).
     pub relax_mask: u32,
+    /// Per joint, the most drive it may give this tick (Torque Limit units).
+    pub torque_limit_units: [u16; NUM_JOINTS],
 }
 
 pub struct Planner {
@@ -829,6 +845,7 @@ impl Planner {
             }
         }
         let active_leg = members(&self.swing).next().filter(|_| active.is_some());
+        let torque_limit_units = self.torque_limits();
         Output {
             goals_rad: std::array::from_fn(|j| self.angles[j] as f32),
             reads,
@@ -844,6 +861,7 @@ impl Planner {
             level_request,
             events: std::mem::take(&mut self.events),
             relax_mask,
+            torque_limit_units,
         }
     }
 }
