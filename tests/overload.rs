@@ -15,9 +15,13 @@ use hexapod_ipc::node::Ipc;
 use hexapod_ipc::topics::{SERVO_STATE, SIM_TRUTH, ServiceNames};
 use std::time::{Duration, Instant};
 
-/// The faulty servo: LM femur (ID 15, joint 4) with this torque limit.
-const FAULT: &str = "15:80";
-const FEMUR: usize = 4;
+/// The faulty servo: RM femur (ID 16, joint 13) with this torque limit.
+/// RM steps last in the pentapod's order: the gait writes a femur's torque
+/// limit when it caps that femur's descent, which would end the fault
+/// before it loads the servo past its limit (LM, stepping third, lost its
+/// fault so before the shutdown in some runs).
+const FAULT: &str = "16:80";
+const FEMUR: usize = 13;
 /// Simulated seconds of walking.
 const WALK_S: f64 = 30.0;
 
@@ -46,6 +50,7 @@ fn an_overloaded_femur_shuts_down_is_recovered_and_the_robot_walks_on() {
     let mut truth_log: Vec<SimTruth> = Vec::new();
     // (tick, overload bit) of every fresh reading of the weak femur.
     let mut femur_reads: Vec<(u64, bool)> = Vec::new();
+    let mut last_state_tick: Option<u64> = None;
     let deadline = Instant::now() + Duration::from_secs(240);
     while truth_log.last().is_none_or(|t| t.time_s < WALK_S) {
         assert!(
@@ -58,6 +63,11 @@ fn an_overloaded_femur_shuts_down_is_recovered_and_the_robot_walks_on() {
         }
         while let Some(s) = states.next().unwrap() {
             let s: ServoState = s;
+            // Every state seen: the overload bit may be in one only.
+            if let Some(prev) = last_state_tick {
+                assert_eq!(s.tick, prev + 1, "servo states lost after tick {prev}");
+            }
+            last_state_tick = Some(s.tick);
             let r = &s.servos[FEMUR];
             if r.fresh.get() {
                 femur_reads.push((s.tick, r.status_error_bits & StatusError::OVERLOAD != 0));

@@ -683,12 +683,15 @@ impl BusMaster {
     /// The command's torque limits, for the servos with torque on whose
     /// limit changed (a gait caps a femur while its foot feels for the
     /// ground): one SYNC_WRITE. A relaxed servo gets its limit when its
-    /// torque comes back.
+    /// torque comes back; so does one whose last read showed an Alarm
+    /// Shutdown (a new limit would end it unseen by the gait, whose relief
+    /// cycles the torque).
     fn set_torque_limits(&mut self, limits: &[u16; NUM_JOINTS]) {
         let changed: Vec<usize> = (0..NUM_JOINTS)
             .filter(|&j| {
                 self.present[j]
                     && self.relax_mask & (1 << j) == 0
+                    && self.readings[j].status_error_bits & StatusError::SHUTS_DOWN == 0
                     && limits[j] != self.torque_limit_units[j]
             })
             .collect();
@@ -964,6 +967,43 @@ mod tests {
         command.torque_limit_units[1] = 1023;
         master.tick(Some(&command), within(30));
         assert_eq!(limit_of(1), full);
+    }
+
+    #[test]
+    fn a_new_torque_limit_does_not_end_an_alarm_shutdown_the_gait_has_not_cycled() {
+        let robot = RobotModel::default();
+        let id = robot.servo_id(1);
+        let rig = rig("shutdown", Faults::default(), |_| {});
+        let mut master = start(&rig).unwrap();
+        master.hold_posture().unwrap();
+        let limit = || {
+            rig.chain
+                .lock()
+                .unwrap()
+                .servo_mut(id)
+                .unwrap()
+                .get(reg::TORQUE_LIMIT)
+        };
+        // Femur 1 overloads: Alarm Shutdown leaves its Torque Limit at 0.
+        {
+            let mut chain = rig.chain.lock().unwrap();
+            chain.servo_mut(id).unwrap().set_condition(120, 40, true);
+            chain.servo_mut(id).unwrap().set_condition(120, 40, false);
+        }
+        assert_eq!(limit(), 0);
+        // Read with its overload bit, then capped: nothing written.
+        let mut command = hold(&master, &[1]);
+        let (state, _) = master.tick(Some(&command), within(30));
+        assert_ne!(state.servos[1].status_error_bits & StatusError::OVERLOAD, 0);
+        command.torque_limit_units[1] = 512;
+        master.tick(Some(&command), within(30));
+        assert_eq!(limit(), 0);
+        // The gait's relief cycles the torque: the cap goes on with it.
+        command.relax_mask = 1 << 1;
+        master.tick(Some(&command), within(30));
+        command.relax_mask = 0;
+        master.tick(Some(&command), within(30));
+        assert_eq!(limit(), 512);
     }
 
     #[test]

@@ -104,6 +104,11 @@ impl Readout {
         self.reads_this_tick += 1;
     }
 
+    /// The error bits of each servo's last read (what a bus master knows).
+    pub fn last_error_bits(&self, joint: usize) -> u8 {
+        self.readings[joint].status_error_bits
+    }
+
     /// The state message for this tick, with the goals and torque in force.
     pub fn state(
         &self,

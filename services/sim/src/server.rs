@@ -16,7 +16,7 @@ use crate::world::{TickInProgress, TickTruth, World};
 use hexapod_dynamixel::bus_timing::BusTiming;
 use hexapod_dynamixel::command_pipeline::CommandPipeline;
 use hexapod_dynamixel::control_table as reg;
-use hexapod_dynamixel::protocol::Instruction;
+use hexapod_dynamixel::protocol::{Instruction, StatusError};
 use hexapod_ipc::messages::{JointCommand, NEVER, ServoState, SimTruth};
 use hexapod_ipc::node::{Input, Ipc, IpcError, Output, StatsReporter, Woken};
 use hexapod_ipc::topics::{JOINT_COMMAND, Process, SERVO_STATE, SIM_TRUTH};
@@ -155,6 +155,9 @@ impl<'w> ServoSide<'w> {
             chain,
             supply_dv,
             relax_mask: 0,
+            // What a master believes it configured: an injected
+            // `torque_limit_fault` is unknown to it (and gone at its next
+            // write to that servo).
             torque_limit_units: [robot.servo.torque_limit_units; NUM_JOINTS],
             bus_timing,
             readout: Readout::new(reads_per_tick),
@@ -271,10 +274,14 @@ impl<'w> ServoSide<'w> {
                 robot.servo.torque_limit_units,
                 self.torque_limit_units[j],
             );
-            // Written as the bus master writes it: when it changes on a
-            // servo with torque, and with the torque back on, which ends an
-            // Alarm Shutdown (e-manual, Torque Limit).
-            if !relaxed && (was_relaxed || limit != self.torque_limit_units[j]) {
+            // Written as the bus master writes it: with the torque back on,
+            // which ends an Alarm Shutdown (e-manual, Torque Limit), and when
+            // it changes on a servo with torque, unless its last read showed
+            // a shutdown: a new limit would end it unseen by the gait, whose
+            // relief cycles the torque.
+            let shut_down = self.readout.last_error_bits(j) & StatusError::SHUTS_DOWN != 0;
+            let changed = limit != self.torque_limit_units[j] && !shut_down;
+            if !relaxed && (was_relaxed || changed) {
                 servo.handle(
                     robot.servo_id(j),
                     &Instruction::Write {

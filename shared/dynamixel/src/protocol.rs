@@ -233,6 +233,10 @@ impl StatusError {
     pub const CHECKSUM: u8 = 16;
     pub const OVERLOAD: u8 = 32;
     pub const INSTRUCTION: u8 = 64;
+    /// The conditions for which the AX-12A's default Alarm Shutdown
+    /// (register 18 = 36) turns the output off: a servo reporting one has
+    /// Torque Limit 0 until its torque is cycled.
+    pub const SHUTS_DOWN: u8 = Self::OVERLOAD | Self::OVERHEATING;
 
     /// Every bit with its name, highest bit first (the order of [`Self::names`]
     /// and of `Display`). Bit 7 is unused by the AX-12A but still named so

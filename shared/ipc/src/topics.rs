@@ -16,6 +16,11 @@ pub const DEFAULT_NAMESPACE: &str = "hexapod";
 /// Samples a subscriber may queue by default; older ones are overwritten
 /// (safe overflow), so a slow or stopped reader never blocks a writer.
 const DEFAULT_BUFFER: usize = 8;
+/// The servo states and commands are judged too (overload shutdowns, goal
+/// jumps, a test's view of a servo's error bits): a reader starved for a
+/// few ticks under load lost the one state with an overload bit in it.
+/// Controllers take the newest sample, so a deep queue costs them nothing.
+const JUDGED_BUFFER: usize = 1024;
 /// The truth is judged tick by tick: a judge that falls behind by up to
 /// this many ticks (31 s of simulated time) loses nothing. It still checks
 /// the sequence and fails loudly on a gap.
@@ -54,9 +59,10 @@ impl<T> Topic<T> {
 }
 
 /// From the simulator or the bus master, once per tick.
-pub const SERVO_STATE: Topic<ServoState> = Topic::new("servo/state");
+pub const SERVO_STATE: Topic<ServoState> = Topic::new("servo/state").with_buffer(JUDGED_BUFFER);
 /// From the gait planner, answering each servo state.
-pub const JOINT_COMMAND: Topic<JointCommand> = Topic::new("servo/command");
+pub const JOINT_COMMAND: Topic<JointCommand> =
+    Topic::new("servo/command").with_buffer(JUDGED_BUFFER);
 /// From the contact detector, once per tick.
 pub const CONTACT_STATE: Topic<ContactState> = Topic::new("contact/state");
 /// From the contact detector, when it has calibrated (kept for late joiners).
