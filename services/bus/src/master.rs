@@ -5,6 +5,7 @@ use crate::link::{Link, LinkError};
 use hexapod_dynamixel::bus_timing::BusTiming;
 use hexapod_dynamixel::control_table::{self as reg, AX12A_MODEL_NUMBER};
 use hexapod_dynamixel::protocol::{BROADCAST_ID, Instruction, StatusError};
+use hexapod_dynamixel::torque_limit;
 use hexapod_ipc::messages::{JointCommand, NEVER, ServoReading, ServoSource, ServoState};
 use hexapod_ipc::wire::Flag;
 use hexapod_model::TICK_S;
@@ -73,8 +74,9 @@ pub struct BusMaster {
     goals_units: [u16; NUM_JOINTS],
     present: [bool; NUM_JOINTS],
     relax_mask: u32,
-    /// Torque limits in force (the robot file's after configuration): a
-    /// command's new limits are written when they differ.
+    /// Torque limits in force (the robot file's after configuration; 0 if
+    /// unknown after a failed write): a command's new limits are written
+    /// when they differ.
     torque_limit_units: [u16; NUM_JOINTS],
     last_error_bits: [u8; NUM_JOINTS],
     /// Consecutive ticks in which a servo was tried and did not answer.
@@ -582,10 +584,11 @@ impl BusMaster {
                     self.torque_limit_units[j],
                 )
             });
+            let torque_was_on = self.torque_on();
             if c.relax_mask != self.relax_mask {
-                self.set_torque_mask(c.relax_mask, &limits);
+                self.set_torque_mask(c.relax_mask);
             }
-            self.set_torque_limits(&limits);
+            self.set_torque_limits(&limits, &torque_was_on);
             self.read_list = c.reads().iter().map(|&j| usize::from(j)).collect();
         }
         self.goals_written_at = Instant::now();
@@ -652,8 +655,9 @@ impl BusMaster {
 
     /// Torque on or off per the mask, for the servos whose state changes:
     /// one SYNC_WRITE, which no servo answers (unicast WRITEs back to back
-    /// would have every servo answer at once on the half-duplex bus).
-    fn set_torque_mask(&mut self, mask: u32, limits: &[u16; NUM_JOINTS]) {
+    /// would have every servo answer at once on the half-duplex bus). The
+    /// torque limits follow (`set_torque_limits`).
+    fn set_torque_mask(&mut self, mask: u32) {
         let entries: Vec<(u8, Vec<u8>)> = (0..NUM_JOINTS)
             .filter(|&j| self.present[j] && (self.relax_mask ^ mask) & (1 << j) != 0)
             .map(|j| (self.robot.servo_id(j), vec![u8::from(mask & (1 << j) == 0)]))
@@ -669,40 +673,48 @@ impl BusMaster {
                 return;
             }
         }
-        // Torque back on also rewrites the torque limit: that is what ends
-        // an Alarm Shutdown, which leaves the limit at 0 (e-manual).
-        let enabled: Vec<usize> = (0..NUM_JOINTS)
-            .filter(|&j| self.present[j] && self.relax_mask & !mask & (1 << j) != 0)
-            .collect();
-        if !self.write_torque_limits(&enabled, limits) {
-            return;
-        }
         self.relax_mask = mask;
     }
 
-    /// The command's torque limits, for the servos with torque on whose
-    /// limit changed (a gait caps a femur while its foot feels for the
-    /// ground): one SYNC_WRITE. A relaxed servo gets its limit when its
-    /// torque comes back; so does one whose last read showed an Alarm
-    /// Shutdown (a new limit would end it unseen by the gait, whose relief
-    /// cycles the torque).
-    fn set_torque_limits(&mut self, limits: &[u16; NUM_JOINTS]) {
-        let changed: Vec<usize> = (0..NUM_JOINTS)
+    /// Per joint: a present servo whose torque is on.
+    fn torque_on(&self) -> [bool; NUM_JOINTS] {
+        std::array::from_fn(|j| self.present[j] && self.relax_mask & (1 << j) == 0)
+    }
+
+    /// The command's torque limits, by `torque_limit::limit_to_write`: for
+    /// the servos whose torque came back on (which ends an Alarm Shutdown,
+    /// the limit left at 0) and those with torque on whose limit changed (a
+    /// gait caps a femur while its foot feels for the ground) unless their
+    /// last read showed a shutdown. One SYNC_WRITE.
+    fn set_torque_limits(
+        &mut self,
+        limits: &[u16; NUM_JOINTS],
+        torque_was_on: &[bool; NUM_JOINTS],
+    ) {
+        let torque_on = self.torque_on();
+        let writes: Vec<usize> = (0..NUM_JOINTS)
             .filter(|&j| {
-                self.present[j]
-                    && self.relax_mask & (1 << j) == 0
-                    && self.readings[j].status_error_bits & StatusError::SHUTS_DOWN == 0
-                    && limits[j] != self.torque_limit_units[j]
+                let shut_down_seen =
+                    self.readings[j].status_error_bits & StatusError::SHUTS_DOWN != 0;
+                torque_limit::limit_to_write(
+                    limits[j],
+                    self.torque_limit_units[j],
+                    torque_was_on[j],
+                    torque_on[j],
+                    shut_down_seen,
+                )
+                .is_some()
             })
             .collect();
-        self.write_torque_limits(&changed, limits);
+        self.write_torque_limits(&writes, limits);
     }
 
     /// Torque Limit of `joints` to `limits` in one SYNC_WRITE, which no
-    /// servo answers. False if it could not be sent.
-    fn write_torque_limits(&mut self, joints: &[usize], limits: &[u16; NUM_JOINTS]) -> bool {
+    /// servo answers. If it could not be sent, their limits in force are
+    /// unknown: 0, which no command asks for, so the next one writes them.
+    fn write_torque_limits(&mut self, joints: &[usize], limits: &[u16; NUM_JOINTS]) {
         if joints.is_empty() {
-            return true;
+            return;
         }
         let sync = Instruction::SyncWrite {
             address: reg::TORQUE_LIMIT.address,
@@ -712,14 +724,13 @@ impl BusMaster {
                 .map(|&j| (self.robot.servo_id(j), limits[j].to_le_bytes().to_vec()))
                 .collect(),
         };
-        if let Err(e) = self.link.send(BROADCAST_ID, &sync) {
+        let sent = self.link.send(BROADCAST_ID, &sync);
+        if let Err(e) = &sent {
             eprintln!("hexapod-bus: torque limit SYNC_WRITE failed: {e}");
-            return false;
         }
         for &j in joints {
-            self.torque_limit_units[j] = limits[j];
+            self.torque_limit_units[j] = if sent.is_ok() { limits[j] } else { 0 };
         }
-        true
     }
 
     /// Error bits and unresponsive servos, logged once per change.

@@ -17,6 +17,7 @@ use hexapod_dynamixel::bus_timing::BusTiming;
 use hexapod_dynamixel::command_pipeline::CommandPipeline;
 use hexapod_dynamixel::control_table as reg;
 use hexapod_dynamixel::protocol::{Instruction, StatusError};
+use hexapod_dynamixel::torque_limit;
 use hexapod_ipc::messages::{JointCommand, NEVER, ServoState, SimTruth};
 use hexapod_ipc::node::{Input, Ipc, IpcError, Output, StatsReporter, Woken};
 use hexapod_ipc::topics::{JOINT_COMMAND, Process, SERVO_STATE, SIM_TRUTH};
@@ -274,14 +275,15 @@ impl<'w> ServoSide<'w> {
                 robot.servo.torque_limit_units,
                 self.torque_limit_units[j],
             );
-            // Written as the bus master writes it: with the torque back on,
-            // which ends an Alarm Shutdown (e-manual, Torque Limit), and when
-            // it changes on a servo with torque, unless its last read showed
-            // a shutdown: a new limit would end it unseen by the gait, whose
-            // relief cycles the torque.
-            let shut_down = self.readout.last_error_bits(j) & StatusError::SHUTS_DOWN != 0;
-            let changed = limit != self.torque_limit_units[j] && !shut_down;
-            if !relaxed && (was_relaxed || changed) {
+            // Written as the bus master writes it (`torque_limit` has the rule).
+            let shut_down_seen = self.readout.last_error_bits(j) & StatusError::SHUTS_DOWN != 0;
+            if let Some(limit) = torque_limit::limit_to_write(
+                limit,
+                self.torque_limit_units[j],
+                !was_relaxed,
+                !relaxed,
+                shut_down_seen,
+            ) {
                 servo.handle(
                     robot.servo_id(j),
                     &Instruction::Write {

@@ -7,4 +7,5 @@ pub mod bus_timing;
 pub mod command_pipeline;
 pub mod control_table;
 pub mod protocol;
+pub mod torque_limit;
 pub mod virtual_servo;
