@@ -577,18 +577,11 @@ impl BusMaster {
         }
         if let Some(c) = command {
             report.rejected_goals = self.apply_command(c).len();
-            let limits = std::array::from_fn(|j| {
-                c.torque_limit_for(
-                    j,
-                    self.robot.servo.torque_limit_units,
-                    self.torque_limit_units[j],
-                )
-            });
             let torque_was_on = self.torque_on();
             if c.relax_mask != self.relax_mask {
                 self.set_torque_mask(c.relax_mask);
             }
-            self.set_torque_limits(&limits, &torque_was_on);
+            self.set_torque_limits(c, &torque_was_on);
             self.read_list = c.reads().iter().map(|&j| usize::from(j)).collect();
         }
         self.goals_written_at = Instant::now();
@@ -685,51 +678,41 @@ impl BusMaster {
     /// the servos whose torque came back on (which ends an Alarm Shutdown,
     /// the limit left at 0) and those with torque on whose limit changed (a
     /// gait caps a femur while its foot feels for the ground) unless their
-    /// last read showed a shutdown. One SYNC_WRITE.
-    fn set_torque_limits(
-        &mut self,
-        limits: &[u16; NUM_JOINTS],
-        torque_was_on: &[bool; NUM_JOINTS],
-    ) {
+    /// last read showed a shutdown. One SYNC_WRITE, which no servo answers;
+    /// if it could not be sent, their limits in force are unknown (0, which
+    /// the rule never keeps), so the next command writes them.
+    fn set_torque_limits(&mut self, command: &JointCommand, torque_was_on: &[bool; NUM_JOINTS]) {
         let torque_on = self.torque_on();
-        let writes: Vec<usize> = (0..NUM_JOINTS)
-            .filter(|&j| {
-                let shut_down_seen =
-                    self.readings[j].status_error_bits & StatusError::SHUTS_DOWN != 0;
-                torque_limit::limit_to_write(
-                    limits[j],
-                    self.torque_limit_units[j],
-                    torque_was_on[j],
-                    torque_on[j],
-                    shut_down_seen,
-                )
-                .is_some()
+        let writes: Vec<(usize, u16)> = (0..NUM_JOINTS)
+            .filter_map(|j| {
+                let known = torque_limit::ServoTorque {
+                    in_force_units: self.torque_limit_units[j],
+                    torque_was_on: torque_was_on[j],
+                    torque_on: torque_on[j],
+                    error_bits: self.readings[j].status_error_bits,
+                };
+                let ceiling = self.robot.servo.torque_limit_units;
+                torque_limit::limit_to_write(command.torque_limit_units[j], ceiling, known)
+                    .map(|limit| (j, limit))
             })
             .collect();
-        self.write_torque_limits(&writes, limits);
-    }
-
-    /// Torque Limit of `joints` to `limits` in one SYNC_WRITE, which no
-    /// servo answers. If it could not be sent, their limits in force are
-    /// unknown: 0, which no command asks for, so the next one writes them.
-    fn write_torque_limits(&mut self, joints: &[usize], limits: &[u16; NUM_JOINTS]) {
-        if joints.is_empty() {
+        if writes.is_empty() {
             return;
         }
         let sync = Instruction::SyncWrite {
             address: reg::TORQUE_LIMIT.address,
             length: 2,
-            entries: joints
+            entries: writes
                 .iter()
-                .map(|&j| (self.robot.servo_id(j), limits[j].to_le_bytes().to_vec()))
+                .map(|&(j, limit)| (self.robot.servo_id(j), limit.to_le_bytes().to_vec()))
                 .collect(),
         };
         let sent = self.link.send(BROADCAST_ID, &sync);
         if let Err(e) = &sent {
             eprintln!("hexapod-bus: torque limit SYNC_WRITE failed: {e}");
         }
-        for &j in joints {
-            self.torque_limit_units[j] = if sent.is_ok() { limits[j] } else { 0 };
+        for (j, limit) in writes {
+            self.torque_limit_units[j] = if sent.is_ok() { limit } else { 0 };
         }
     }
 

@@ -16,7 +16,7 @@ use crate::world::{TickInProgress, TickTruth, World};
 use hexapod_dynamixel::bus_timing::BusTiming;
 use hexapod_dynamixel::command_pipeline::CommandPipeline;
 use hexapod_dynamixel::control_table as reg;
-use hexapod_dynamixel::protocol::{Instruction, StatusError};
+use hexapod_dynamixel::protocol::Instruction;
 use hexapod_dynamixel::torque_limit;
 use hexapod_ipc::messages::{JointCommand, NEVER, ServoState, SimTruth};
 use hexapod_ipc::node::{Input, Ipc, IpcError, Output, StatsReporter, Woken};
@@ -270,19 +270,17 @@ impl<'w> ServoSide<'w> {
             };
             servo.set(reg::GOAL_POSITION, goal_raw);
             servo.set(reg::TORQUE_ENABLE, u16::from(!relaxed));
-            let limit = command.torque_limit_for(
-                j,
-                robot.servo.torque_limit_units,
-                self.torque_limit_units[j],
-            );
             // Written as the bus master writes it (`torque_limit` has the rule).
-            let shut_down_seen = self.readout.last_error_bits(j) & StatusError::SHUTS_DOWN != 0;
+            let known = torque_limit::ServoTorque {
+                in_force_units: self.torque_limit_units[j],
+                torque_was_on: !was_relaxed,
+                torque_on: !relaxed,
+                error_bits: self.readout.last_error_bits(j),
+            };
             if let Some(limit) = torque_limit::limit_to_write(
-                limit,
-                self.torque_limit_units[j],
-                !was_relaxed,
-                !relaxed,
-                shut_down_seen,
+                command.torque_limit_units[j],
+                robot.servo.torque_limit_units,
+                known,
             ) {
                 servo.handle(
                     robot.servo_id(j),

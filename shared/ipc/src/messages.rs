@@ -231,23 +231,14 @@ pub struct JointCommand {
     /// goes above the robot file's limit. `JointCommand::new` leaves every
     /// joint at full drive; a gait caps a swing femur so that a foot met
     /// late is pressed no harder than the cap. 0 is refused (torque off is
-    /// `relax_mask`'s job): the previous limit is kept.
+    /// `relax_mask`'s job): the previous limit is kept. The servo sides'
+    /// rule: `hexapod_dynamixel::torque_limit`.
     pub torque_limit_units: [u16; NUM_JOINTS],
     /// Process that sent it (a restarted planner shows as a new one).
     pub sender_pid: u32,
 }
 
 impl JointCommand {
-    /// The torque limit joint `j` is to have: the commanded one, never above
-    /// `ceiling_units` (the robot file's); a commanded 0 keeps
-    /// `previous_units` (torque off is the relax mask's job).
-    pub fn torque_limit_for(&self, j: usize, ceiling_units: u16, previous_units: u16) -> u16 {
-        match self.torque_limit_units[j] {
-            0 => previous_units,
-            units => units.min(ceiling_units),
-        }
-    }
-
     /// The requested read list.
     pub fn reads(&self) -> &[u8] {
         &self.read_list[..usize::from(self.read_count).min(MAX_READS)]
