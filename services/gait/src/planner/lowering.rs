@@ -193,6 +193,7 @@ impl Planner {
         landed[leg.index()] = true;
         self.reliefs_since_step[leg.index()] = 0;
         self.landed_for_stance_load(leg);
+        self.landed_for_load_evening(leg);
         // How far above the ground the standing feet expected it stands.
         let surprise_m = expected_z.map(|z| foot.z - z);
         if let Some(s) = surprise_m {

@@ -19,6 +19,8 @@
 //! - `body_shift`: waiting for the leveller, then moving the body;
 //! - `stance_load`: a standing foot whose femur shows no load is pressed
 //!   down until it does (while a lone leg swings forward and down);
+//! - `load_evening`: a standing foot carrying more or less than the plane
+//!   of the others' loads is raised or lowered towards its share;
 //! - `health`: a servo reports a sagging supply or overheating: walking
 //!   stops and the body is lowered onto the ground;
 //! - `resume`: a restarted planner picking up from the goals in force, and
@@ -32,6 +34,7 @@ pub mod command;
 mod events;
 mod heading;
 mod health;
+mod load_evening;
 mod lowering;
 mod pace;
 mod pattern;
@@ -117,6 +120,12 @@ pub struct GaitConfig {
     /// coxa plane (the 4 cm body plate then 1 cm above the ground), or
     /// earlier when a foot on the ground reaches a joint limit.
     pub rest_body_height_m: f64,
+    /// A standing foot read off the plane of the standing feet's loads is
+    /// moved this much per unit of femur error towards it (see
+    /// `load_evening`; 0 turns it off). Half a millimetre a unit is about
+    /// half of what a unit's worth of load needs on the PhantomX's legs:
+    /// each reading goes half-way, as the others' loads are a few ticks old.
+    pub load_evening_m_per_unit: f64,
 }
 
 impl GaitConfig {
@@ -150,6 +159,7 @@ impl GaitConfig {
             level_timeout_ticks: 30,
             rest_step_m: 0.001,
             rest_body_height_m: 0.03,
+            load_evening_m_per_unit: 0.0005,
         }
     }
 }
@@ -364,6 +374,8 @@ pub struct Planner {
     pub odometry: heading::Odometry,
     /// Standing feet felt for load and pressed down (see `stance_load`).
     stance_load: stance_load::StanceLoad,
+    /// Standing feet's loads evened out (see `load_evening`).
+    load_evening: load_evening::LoadEvening,
 }
 
 impl Planner {
@@ -401,6 +413,7 @@ impl Planner {
             steering: command::Steering::new(config.stride_m, config.nominal_step_ticks()),
             odometry: heading::Odometry::new(false),
             stance_load: stance_load::StanceLoad::default(),
+            load_evening: load_evening::LoadEvening::default(),
         }
     }
 
@@ -427,6 +440,12 @@ impl Planner {
     /// `stance_load`).
     pub fn stance_presses(&self) -> (u64, u64) {
         (self.stance_load.presses, self.stance_load.presses_given_up)
+    }
+
+    /// Standing feet moved towards their share of the load (see
+    /// `load_evening`).
+    pub fn load_evening_moves(&self) -> u64 {
+        self.load_evening.moves
     }
 
     /// Keeps how far each freshly read femur is short of this planner's
@@ -481,6 +500,7 @@ impl Planner {
             return self.output(tick, mode, None);
         }
         self.feel_stance(state, calibration);
+        self.even_loads(state);
         let step = match self.stage.clone() {
             // Goals are in force: another gait planner was driving the robot
             // (this one was restarted). Pick up where it is.
@@ -615,6 +635,7 @@ impl Planner {
         self.suspected_since_lift = [false; NUM_LEGS];
         self.liftoff = self.feet;
         self.new_swing_for_stance_load();
+        self.new_swing_for_load_evening();
         // A new lift: a wait cut short by a rest or a stop counts no more.
         self.lift_wait_ticks = 0;
         let lift = Vector3::new(0.0, 0.0, self.config.lift_m);

@@ -1,0 +1,347 @@
+//! The standing feet's loads evened out, within what the body's weight
+//! allows: a foot standing too deep or too high is moved until it carries
+//! its share.
+//!
+//! Five position-controlled legs carry the body like springs of about a
+//! newton per millimetre (the AX-12A's compliance slope of 32 units: 9.2 N m
+//! per radian at the femur, a 0.1 m lever to the foot). Where their goals
+//! are consistent (each foot commanded the same depth into the ground it
+//! stands on), a rigid body's weight spreads over them as a plane in their
+//! positions: `load = a + b x + c y`, whatever the slope and wherever the
+//! centre of mass. A foot off that plane by a few millimetres (a landing
+//! declared a reading late, a press that overshot) carries millimetres'
+//! worth of newtons too much or too little, and the body rests on the
+//! diagonal of two heavy feet with the others light: as the next leg lifts
+//! it rocks onto that diagonal (on the stairs, randomised world 1: LF and
+//! RR carrying 8 and 12 N, RF and RM nothing for 18 ticks, 2 feet down).
+//!
+//! So each standing femur's error, read while the standing legs hold still
+//! (a lone leg swinging forward or going down), is turned into the foot's
+//! load in common units (error times the nominal lever over this foot's:
+//! the femur carries the load times the horizontal distance from the femur
+//! joint to the foot, which the blocks vary by a third), the latest of each
+//! standing foot in this swing are fitted with a plane over the feet's
+//! positions, and the foot just read is raised by its excess over that
+//! plane (lowered by its shortfall), `load_evening_m_per_unit` a unit, at
+//! most `MAX_STEP_M` a reading and `MAX_MOVE_M` between two of its
+//! landings. The plane itself (the weight, and where it falls) is left
+//! alone: moving every foot by it would only tilt the body. Four feet read
+//! at least, else there is no departure to see.
+//!
+//! Measured (N=20 benchmark, 2 reads a tick, against the same worlds
+//! without it): peak femur torque over half of stall in 26 of 100 off-flat
+//! trials against 40, ticks below five feet fewer on the incline, stairs
+//! and rough ground, speeds within 2 %; without the lever (raw errors) the
+//! blocks went wrong (a landing at 0.80 of stall, one trial at half its
+//! speed).
+
+use super::pattern::{Pattern, members};
+use super::{Planner, Stage};
+use hexapod_ipc::messages::ServoState;
+use hexapod_model::kinematics::JointKind;
+use hexapod_model::legs::{LegId, NUM_LEGS, joint_index};
+use hexapod_model::plane::Plane;
+use nalgebra::Vector3;
+
+/// Most a foot is moved at one reading: a unit of femur at the stance.
+pub(super) const MAX_STEP_M: f64 = 0.001;
+
+/// Most a foot is moved, up or down, between two of its landings.
+pub(super) const MAX_MOVE_M: f64 = 0.01;
+
+/// Feet read before a departure from their plane means anything (three
+/// always fit one).
+const MIN_FEET: usize = 4;
+
+/// A femur error below this (units) is a foot clear of the ground: how far
+/// below says nothing about how far clear.
+const UNLOADED_ERROR_UNITS: f64 = -1.0;
+
+/// The latest load of each standing foot this swing, and how far each foot
+/// has been moved since it landed.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub(super) struct LoadEvening {
+    /// Femur error at the nominal lever (units), read this swing.
+    pub loads_units: [Option<f64>; NUM_LEGS],
+    /// Moved since each leg's last landing, metres (up positive).
+    pub moved_m: [f64; NUM_LEGS],
+    /// Feet moved, for the log.
+    pub moves: u64,
+}
+
+impl Planner {
+    /// Whether this tick's readings of standing femurs show load: a sensing
+    /// pentapod with a lone leg swinging forward or going down, so that the
+    /// standing legs hold still (lifting, they carry the body shift and lag
+    /// it).
+    fn loads_are_read(&self) -> bool {
+        self.config.load_evening_m_per_unit > 0.0
+            && self.senses()
+            && self.to_stance.is_none()
+            && self.pattern == Pattern::Pentapod
+            && members(&self.swing).count() == 1
+            && matches!(self.stage, Stage::Forward { .. } | Stage::Down { .. })
+    }
+
+    /// Takes this tick's fresh standing femurs and moves each one read off
+    /// the plane of the others' loads towards it.
+    pub(super) fn even_loads(&mut self, state: &ServoState) {
+        if !self.loads_are_read() {
+            return;
+        }
+        let swing = self.swing;
+        let mut fresh = Vec::new();
+        for leg in LegId::ALL.into_iter().filter(|l| !swing[l.index()]) {
+            let femur = state.servos[joint_index(leg, JointKind::Femur)];
+            if !femur.fresh.get() {
+                continue;
+            }
+            if let Some(scale) = self.lever_scale(leg) {
+                let error = f64::from(femur.error_units()).max(UNLOADED_ERROR_UNITS);
+                self.load_evening.loads_units[leg.index()] = Some(error * scale);
+                fresh.push(leg);
+            }
+        }
+        let read: Vec<Vector3<f64>> = LegId::ALL
+            .iter()
+            .filter(|l| !swing[l.index()])
+            .filter_map(|l| {
+                let foot = self.feet[l.index()];
+                self.load_evening.loads_units[l.index()]
+                    .map(|load| Vector3::new(foot.x, foot.y, load))
+            })
+            .collect();
+        if read.len() < MIN_FEET || fresh.is_empty() {
+            return;
+        }
+        let Some(plane) = Plane::fit(&read) else {
+            return;
+        };
+        let gain = self.config.load_evening_m_per_unit;
+        for leg in fresh {
+            let i = leg.index();
+            let Some(load) = self.load_evening.loads_units[i] else {
+                continue;
+            };
+            let foot = self.feet[i];
+            let excess = load - plane.height_at(foot.x, foot.y);
+            let step_m = (gain * excess).clamp(-MAX_STEP_M, MAX_STEP_M);
+            let moved = self.load_evening.moved_m[i] + step_m;
+            let next = foot + Vector3::new(0.0, 0.0, step_m);
+            if excess.abs() < 1e-6
+                || moved.abs() > MAX_MOVE_M + 1e-9
+                || self.robot.leg_geometry(leg).inverse(&next).is_err()
+            {
+                continue;
+            }
+            self.feet[i] = next;
+            self.load_evening.moved_m[i] = moved;
+            self.load_evening.moves += 1;
+            // The foot's goal moved under it: leg odometry leaves it out of
+            // its next fit, as it does a pressed foot.
+            self.odometry.pressed_mask |= 1 << i;
+        }
+    }
+
+    /// The nominal lever over `leg`'s (femur joint to foot, horizontal), by
+    /// which its femur error becomes its load in common units.
+    fn lever_scale(&self, leg: LegId) -> Option<f64> {
+        let geometry = self.robot.leg_geometry(leg);
+        let angles = geometry.inverse(&self.feet[leg.index()]).ok()?;
+        let points = geometry.points(&angles);
+        let lever_m = (points.foot.xy() - points.femur_joint.xy()).norm();
+        let nominal_m = self.robot.stance.foot_reach_m - self.robot.geometry.coxa_length_m;
+        (lever_m > 0.2 * nominal_m).then(|| nominal_m / lever_m)
+    }
+
+    /// A new swing: loads read in the last one are of another support.
+    pub(super) fn new_swing_for_load_evening(&mut self) {
+        self.load_evening.loads_units = [None; NUM_LEGS];
+    }
+
+    /// `leg` has landed: it may be moved afresh.
+    pub(super) fn landed_for_load_evening(&mut self, leg: LegId) {
+        self.load_evening.moved_m[leg.index()] = 0.0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_support::*;
+    use super::super::*;
+    use super::*;
+
+    /// A calibrated adaptive planner with LF swinging forward.
+    fn swinging_forward() -> Planner {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
+        p.swing = pattern::set_of(&[LegId::LF]);
+        p.stage = Stage::Forward {
+            from: p.feet,
+            ticks: 4,
+            done: 0,
+        };
+        p
+    }
+
+    /// A state at the planner's feet with `errors` on the femurs read.
+    fn femurs_read(p: &Planner, errors: &[(LegId, i32)]) -> ServoState {
+        let robot = RobotModel::default();
+        let mut angles = [0.0; NUM_JOINTS];
+        for leg in LegId::ALL {
+            let a = robot
+                .leg_geometry(leg)
+                .inverse(&p.feet[leg.index()])
+                .unwrap();
+            angles[leg.index() * 3..leg.index() * 3 + 3].copy_from_slice(&a);
+        }
+        let mut s = state_with(10, &angles);
+        for servo in s.servos.iter_mut() {
+            servo.fresh = false.into();
+        }
+        for &(leg, error) in errors {
+            let femur = &mut s.servos[joint_index(leg, JointKind::Femur)];
+            femur.present_units = (i32::from(femur.goal_units) - error) as u16;
+            femur.fresh = true.into();
+        }
+        s
+    }
+
+    const STANDING: [LegId; 5] = [LegId::LM, LegId::LR, LegId::RF, LegId::RM, LegId::RR];
+
+    #[test]
+    fn loads_on_a_plane_move_no_foot() {
+        // The default stance's feet sit at the same lever: equal errors are
+        // a plane, and so are errors growing towards the rear (the weight
+        // behind the middle).
+        for rear_extra in [0, 2] {
+            let mut p = swinging_forward();
+            let feet = p.feet;
+            let errors: Vec<(LegId, i32)> = STANDING
+                .iter()
+                .map(|&l| {
+                    let rear = matches!(l, LegId::LR | LegId::RR);
+                    let front = matches!(l, LegId::RF);
+                    (
+                        l,
+                        4 + if rear { rear_extra } else { 0 } - if front { rear_extra } else { 0 },
+                    )
+                })
+                .collect();
+            p.even_loads(&femurs_read(&p, &errors));
+            for (moved, before) in p.feet.iter().zip(&feet) {
+                assert!((moved - before).norm() < 1e-9, "{moved} vs {before}");
+            }
+            assert_eq!(p.load_evening.moves, 0);
+        }
+    }
+
+    #[test]
+    fn a_foot_carrying_more_than_the_plane_of_the_others_is_raised() {
+        let mut p = swinging_forward();
+        let feet = p.feet;
+        // Four feet at 3 units, RR at 5. The least-squares plane over the
+        // stance's five feet (LM (0, 0.25), LR (-0.226, 0.166), RF (0.226,
+        // -0.166), RM (0, -0.25), RR (-0.226, -0.166)) leans towards RR and
+        // misses the loads by LM +0.315, LR -0.570, RF +0.190, RM -0.695,
+        // RR +0.760 units (computed by hand from the normal equations).
+        let mut errors: Vec<(LegId, i32)> = STANDING.iter().map(|&l| (l, 3)).collect();
+        errors[4].1 = 5;
+        p.even_loads(&femurs_read(&p, &errors));
+        let gain = p.config.load_evening_m_per_unit;
+        for (leg, excess) in [
+            (LegId::LM, 0.315),
+            (LegId::LR, -0.570),
+            (LegId::RF, 0.190),
+            (LegId::RM, -0.695),
+            (LegId::RR, 0.760),
+        ] {
+            let i = leg.index();
+            let dz = p.feet[i].z - feet[i].z;
+            assert!((dz - gain * excess).abs() < 0.01 * gain, "{leg:?}: {dz}");
+            assert!((p.load_evening.moved_m[i] - dz).abs() < 1e-12);
+        }
+        assert_eq!(p.load_evening.moves, 5);
+        // Leg odometry leaves the moved feet out of its next fit.
+        assert_eq!(p.odometry.pressed_mask, 0b111110);
+    }
+
+    #[test]
+    fn a_step_is_at_most_a_millimetre_and_a_foot_moves_a_centimetre_a_landing() {
+        let mut p = swinging_forward();
+        let rr = LegId::RR.index();
+        let mut errors: Vec<(LegId, i32)> = STANDING.iter().map(|&l| (l, 3)).collect();
+        errors[4].1 = 30;
+        let z0 = p.feet[rr].z;
+        p.even_loads(&femurs_read(&p, &errors));
+        assert!((p.feet[rr].z - z0 - MAX_STEP_M).abs() < 1e-12);
+        for _ in 0..20 {
+            p.even_loads(&femurs_read(&p, &[(LegId::RR, 30)]));
+        }
+        assert!(
+            (p.feet[rr].z - z0 - MAX_MOVE_M).abs() < 1e-9,
+            "{}",
+            p.feet[rr].z - z0
+        );
+        // Landed again, it may move afresh.
+        p.landed_for_load_evening(LegId::RR);
+        p.even_loads(&femurs_read(&p, &[(LegId::RR, 30)]));
+        assert!((p.feet[rr].z - z0 - MAX_MOVE_M - MAX_STEP_M).abs() < 1e-9);
+    }
+
+    #[test]
+    fn three_feet_read_or_a_lifting_stance_move_nothing() {
+        let mut p = swinging_forward();
+        let feet = p.feet;
+        p.even_loads(&femurs_read(
+            &p,
+            &[(LegId::LM, 3), (LegId::RM, 3), (LegId::RR, 9)],
+        ));
+        assert_eq!(p.feet, feet);
+        // Lifting, the standing legs carry the body shift: no reading counts.
+        p.stage = Stage::Up {
+            from: p.feet,
+            ticks: 4,
+            done: 0,
+            carry: None,
+        };
+        let mut errors: Vec<(LegId, i32)> = STANDING.iter().map(|&l| (l, 3)).collect();
+        errors[4].1 = 9;
+        p.even_loads(&femurs_read(&p, &errors));
+        assert_eq!(p.feet, feet);
+        // A new swing forgets the last one's readings.
+        p.stage = Stage::Forward {
+            from: p.feet,
+            ticks: 4,
+            done: 0,
+        };
+        p.even_loads(&femurs_read(&p, &[(LegId::LM, 3), (LegId::RM, 3)]));
+        p.new_swing_for_load_evening();
+        p.even_loads(&femurs_read(&p, &[(LegId::RF, 3), (LegId::RR, 9)]));
+        assert_eq!(p.feet, feet);
+    }
+
+    #[test]
+    fn a_foot_on_a_short_lever_carries_more_for_the_same_error() {
+        // Equal forces make errors in proportion to the levers: RR's foot
+        // pulled in to half its lever shows half the others' error, which is
+        // its share, not a light foot.
+        let mut p = swinging_forward();
+        let rr = LegId::RR.index();
+        let geometry = p.robot.leg_geometry(LegId::RR);
+        let points = geometry.points(&geometry.inverse(&p.feet[rr]).unwrap());
+        let out = (points.foot - points.femur_joint).xy();
+        p.feet[rr] -= Vector3::new(out.x, out.y, 0.0) * 0.5;
+        let feet = p.feet;
+        let scale = p.lever_scale(LegId::RR).unwrap();
+        assert!(
+            (scale - 2.0 * p.lever_scale(LegId::LM).unwrap()).abs() < 0.05,
+            "{scale}"
+        );
+        let mut errors: Vec<(LegId, i32)> = STANDING.iter().map(|&l| (l, 6)).collect();
+        errors[4].1 = 3;
+        p.even_loads(&femurs_read(&p, &errors));
+        for (moved, before) in p.feet.iter().zip(&feet) {
+            assert!((moved - before).norm() < 1e-9, "{moved} vs {before}");
+        }
+    }
+}
