@@ -29,11 +29,10 @@
 //! at least, else there is no departure to see.
 //!
 //! Measured (N=20 benchmark, 2 reads a tick, against the same worlds
-//! without it): peak femur torque over half of stall in 26 of 100 off-flat
-//! trials against 40, ticks below five feet fewer on the incline, stairs
-//! and rough ground, speeds within 2 %; without the lever (raw errors) the
-//! blocks went wrong (a landing at 0.80 of stall, one trial at half its
-//! speed).
+//! without it): peak femur torque over half of stall in 28 of 100 off-flat
+//! trials against 40, ticks below five feet fewer on every terrain, median
+//! speeds within 1.5 %; without the lever (raw errors) the blocks went
+//! wrong (a landing at 0.80 of stall, one trial at half its speed).
 
 use super::pattern::{Pattern, members};
 use super::{Planner, Stage};
@@ -57,12 +56,24 @@ const MIN_FEET: usize = 4;
 /// below says nothing about how far clear.
 const UNLOADED_ERROR_UNITS: f64 = -1.0;
 
+/// A femur's reading counts once its goal in force has held this many
+/// ticks: read right after a goal step (0.7 ms after the write at 1 ms
+/// latency) the femur shows the untravelled step as error, so at 18 reads
+/// a tick a foot just raised reads light and is put back down (auto at 18
+/// reads on the turn course: peak 0.69 of stall before the evening, 0.79
+/// with every reading taken, 0.69 with this wait). Leg odometry waits as
+/// long for the same reason.
+const SETTLE_TICKS: u64 = 2;
+
 /// The latest load of each standing foot this swing, and how far each foot
 /// has been moved since it landed.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub(super) struct LoadEvening {
     /// Femur error at the nominal lever (units), read this swing.
     pub loads_units: [Option<f64>; NUM_LEGS],
+    /// Each femur's goal in force at the last tick, and the tick it took
+    /// that value.
+    pub femur_goal: [Option<(u16, u64)>; NUM_LEGS],
     /// Moved since each leg's last landing, metres (up positive).
     pub moved_m: [f64; NUM_LEGS],
     /// Feet moved, for the log.
@@ -86,6 +97,13 @@ impl Planner {
     /// Takes this tick's fresh standing femurs and moves each one read off
     /// the plane of the others' loads towards it.
     pub(super) fn even_loads(&mut self, state: &ServoState) {
+        for leg in LegId::ALL {
+            let goal = state.servos[joint_index(leg, JointKind::Femur)].goal_units;
+            let held = &mut self.load_evening.femur_goal[leg.index()];
+            if held.is_none_or(|(g, _)| g != goal) {
+                *held = Some((goal, state.tick));
+            }
+        }
         if !self.loads_are_read() {
             return;
         }
@@ -93,7 +111,9 @@ impl Planner {
         let mut fresh = Vec::new();
         for leg in LegId::ALL.into_iter().filter(|l| !swing[l.index()]) {
             let femur = state.servos[joint_index(leg, JointKind::Femur)];
-            if !femur.fresh.get() {
+            let settled = self.load_evening.femur_goal[leg.index()]
+                .is_some_and(|(_, since)| state.tick >= since + SETTLE_TICKS);
+            if !femur.fresh.get() || !settled {
                 continue;
             }
             if let Some(scale) = self.lever_scale(leg) {
@@ -171,7 +191,8 @@ mod tests {
     use super::super::*;
     use super::*;
 
-    /// A calibrated adaptive planner with LF swinging forward.
+    /// A calibrated adaptive planner with LF swinging forward, its goals
+    /// held since tick 0.
     fn swinging_forward() -> Planner {
         let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
         p.swing = pattern::set_of(&[LegId::LF]);
@@ -180,11 +201,14 @@ mod tests {
             ticks: 4,
             done: 0,
         };
+        let held = femurs_read_at(&p, 0, &[]);
+        p.even_loads(&held);
         p
     }
 
-    /// A state at the planner's feet with `errors` on the femurs read.
-    fn femurs_read(p: &Planner, errors: &[(LegId, i32)]) -> ServoState {
+    /// A state at `tick` with the planner's feet as the goals in force and
+    /// `errors` on the femurs read.
+    fn femurs_read_at(p: &Planner, tick: u64, errors: &[(LegId, i32)]) -> ServoState {
         let robot = RobotModel::default();
         let mut angles = [0.0; NUM_JOINTS];
         for leg in LegId::ALL {
@@ -194,7 +218,7 @@ mod tests {
                 .unwrap();
             angles[leg.index() * 3..leg.index() * 3 + 3].copy_from_slice(&a);
         }
-        let mut s = state_with(10, &angles);
+        let mut s = state_with(tick, &angles);
         for servo in s.servos.iter_mut() {
             servo.fresh = false.into();
         }
@@ -206,7 +230,21 @@ mod tests {
         s
     }
 
+    /// `errors` read at tick 10, the goals settled.
+    fn read(p: &mut Planner, errors: &[(LegId, i32)]) {
+        let state = femurs_read_at(p, 10, errors);
+        p.even_loads(&state);
+    }
+
     const STANDING: [LegId; 5] = [LegId::LM, LegId::LR, LegId::RF, LegId::RM, LegId::RR];
+
+    /// The five standing feet at `units`, RR at `rr_units`.
+    fn rr_at(units: i32, rr_units: i32) -> Vec<(LegId, i32)> {
+        STANDING
+            .iter()
+            .map(|&l| (l, if l == LegId::RR { rr_units } else { units }))
+            .collect()
+    }
 
     #[test]
     fn loads_on_a_plane_move_no_foot() {
@@ -227,7 +265,7 @@ mod tests {
                     )
                 })
                 .collect();
-            p.even_loads(&femurs_read(&p, &errors));
+            read(&mut p, &errors);
             for (moved, before) in p.feet.iter().zip(&feet) {
                 assert!((moved - before).norm() < 1e-9, "{moved} vs {before}");
             }
@@ -244,9 +282,7 @@ mod tests {
         // -0.166), RM (0, -0.25), RR (-0.226, -0.166)) leans towards RR and
         // misses the loads by LM +0.315, LR -0.570, RF +0.190, RM -0.695,
         // RR +0.760 units (computed by hand from the normal equations).
-        let mut errors: Vec<(LegId, i32)> = STANDING.iter().map(|&l| (l, 3)).collect();
-        errors[4].1 = 5;
-        p.even_loads(&femurs_read(&p, &errors));
+        read(&mut p, &rr_at(3, 5));
         let gain = p.config.load_evening_m_per_unit;
         for (leg, excess) in [
             (LegId::LM, 0.315),
@@ -269,33 +305,50 @@ mod tests {
     fn a_step_is_at_most_a_millimetre_and_a_foot_moves_a_centimetre_a_landing() {
         let mut p = swinging_forward();
         let rr = LegId::RR.index();
-        let mut errors: Vec<(LegId, i32)> = STANDING.iter().map(|&l| (l, 3)).collect();
-        errors[4].1 = 30;
         let z0 = p.feet[rr].z;
-        p.even_loads(&femurs_read(&p, &errors));
+        read(&mut p, &rr_at(3, 30));
         assert!((p.feet[rr].z - z0 - MAX_STEP_M).abs() < 1e-12);
+        // Each move is felt two ticks after its goal took force.
+        let mut tick = 10;
+        let mut read_rr = |p: &mut Planner| {
+            tick += 1;
+            let held = femurs_read_at(p, tick, &[]);
+            p.even_loads(&held);
+            tick += 2;
+            let read = femurs_read_at(p, tick, &[(LegId::RR, 30)]);
+            p.even_loads(&read);
+        };
         for _ in 0..20 {
-            p.even_loads(&femurs_read(&p, &[(LegId::RR, 30)]));
+            read_rr(&mut p);
         }
-        assert!(
-            (p.feet[rr].z - z0 - MAX_MOVE_M).abs() < 1e-9,
-            "{}",
-            p.feet[rr].z - z0
-        );
+        let moved = p.feet[rr].z - z0;
+        assert!((moved - MAX_MOVE_M).abs() < 1e-9, "{moved}");
         // Landed again, it may move afresh.
         p.landed_for_load_evening(LegId::RR);
-        p.even_loads(&femurs_read(&p, &[(LegId::RR, 30)]));
+        read_rr(&mut p);
         assert!((p.feet[rr].z - z0 - MAX_MOVE_M - MAX_STEP_M).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_reading_right_after_its_goal_moved_is_not_taken() {
+        let mut p = swinging_forward();
+        let rr = LegId::RR.index();
+        read(&mut p, &rr_at(3, 9));
+        let raised = p.feet[rr].z;
+        // RR's new goal takes force at tick 11; read then and at 12 it
+        // still shows the untravelled step, at 13 it counts.
+        for (tick, moves) in [(11, false), (12, false), (13, true)] {
+            let state = femurs_read_at(&p, tick, &[(LegId::RR, 9)]);
+            p.even_loads(&state);
+            assert_eq!(p.feet[rr].z > raised + 1e-9, moves, "tick {tick}");
+        }
     }
 
     #[test]
     fn three_feet_read_or_a_lifting_stance_move_nothing() {
         let mut p = swinging_forward();
         let feet = p.feet;
-        p.even_loads(&femurs_read(
-            &p,
-            &[(LegId::LM, 3), (LegId::RM, 3), (LegId::RR, 9)],
-        ));
+        read(&mut p, &[(LegId::LM, 3), (LegId::RM, 3), (LegId::RR, 9)]);
         assert_eq!(p.feet, feet);
         // Lifting, the standing legs carry the body shift: no reading counts.
         p.stage = Stage::Up {
@@ -304,9 +357,7 @@ mod tests {
             done: 0,
             carry: None,
         };
-        let mut errors: Vec<(LegId, i32)> = STANDING.iter().map(|&l| (l, 3)).collect();
-        errors[4].1 = 9;
-        p.even_loads(&femurs_read(&p, &errors));
+        read(&mut p, &rr_at(3, 9));
         assert_eq!(p.feet, feet);
         // A new swing forgets the last one's readings.
         p.stage = Stage::Forward {
@@ -314,9 +365,9 @@ mod tests {
             ticks: 4,
             done: 0,
         };
-        p.even_loads(&femurs_read(&p, &[(LegId::LM, 3), (LegId::RM, 3)]));
+        read(&mut p, &[(LegId::LM, 3), (LegId::RM, 3)]);
         p.new_swing_for_load_evening();
-        p.even_loads(&femurs_read(&p, &[(LegId::RF, 3), (LegId::RR, 9)]));
+        read(&mut p, &[(LegId::RF, 3), (LegId::RR, 9)]);
         assert_eq!(p.feet, feet);
     }
 
@@ -331,15 +382,16 @@ mod tests {
         let points = geometry.points(&geometry.inverse(&p.feet[rr]).unwrap());
         let out = (points.foot - points.femur_joint).xy();
         p.feet[rr] -= Vector3::new(out.x, out.y, 0.0) * 0.5;
+        let held = femurs_read_at(&p, 0, &[]);
+        p.load_evening.femur_goal = [None; NUM_LEGS];
+        p.even_loads(&held);
         let feet = p.feet;
         let scale = p.lever_scale(LegId::RR).unwrap();
         assert!(
             (scale - 2.0 * p.lever_scale(LegId::LM).unwrap()).abs() < 0.05,
             "{scale}"
         );
-        let mut errors: Vec<(LegId, i32)> = STANDING.iter().map(|&l| (l, 6)).collect();
-        errors[4].1 = 3;
-        p.even_loads(&femurs_read(&p, &errors));
+        read(&mut p, &rr_at(6, 3));
         for (moved, before) in p.feet.iter().zip(&feet) {
             assert!((moved - before).norm() < 1e-9, "{moved} vs {before}");
         }
