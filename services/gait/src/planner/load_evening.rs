@@ -206,30 +206,6 @@ mod tests {
         p
     }
 
-    /// A state at `tick` with the planner's feet as the goals in force and
-    /// `errors` on the femurs read.
-    fn femurs_read_at(p: &Planner, tick: u64, errors: &[(LegId, i32)]) -> ServoState {
-        let robot = RobotModel::default();
-        let mut angles = [0.0; NUM_JOINTS];
-        for leg in LegId::ALL {
-            let a = robot
-                .leg_geometry(leg)
-                .inverse(&p.feet[leg.index()])
-                .unwrap();
-            angles[leg.index() * 3..leg.index() * 3 + 3].copy_from_slice(&a);
-        }
-        let mut s = state_with(tick, &angles);
-        for servo in s.servos.iter_mut() {
-            servo.fresh = false.into();
-        }
-        for &(leg, error) in errors {
-            let femur = &mut s.servos[joint_index(leg, JointKind::Femur)];
-            femur.present_units = (i32::from(femur.goal_units) - error) as u16;
-            femur.fresh = true.into();
-        }
-        s
-    }
-
     /// `errors` read at tick 10, the goals settled.
     fn read(p: &mut Planner, errors: &[(LegId, i32)]) {
         let state = femurs_read_at(p, 10, errors);

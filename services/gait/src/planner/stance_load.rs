@@ -320,27 +320,11 @@ mod tests {
         p
     }
 
-    /// A state at the planner's feet with `errors` on the femurs read.
+    /// A state at the planner's feet with `errors` on the femurs read,
+    /// under goals that include the last press.
     fn femurs_read(p: &Planner, errors: &[(LegId, i32)]) -> ServoState {
-        let robot = RobotModel::default();
-        let mut angles = [0.0; NUM_JOINTS];
-        for leg in LegId::ALL {
-            let a = robot
-                .leg_geometry(leg)
-                .inverse(&p.feet[leg.index()])
-                .unwrap();
-            angles[leg.index() * 3..leg.index() * 3 + 3].copy_from_slice(&a);
-        }
-        let mut s = state_with(p.stance_load.pressed_at_tick + 1, &angles);
+        let mut s = femurs_read_at(p, p.stance_load.pressed_at_tick + 1, errors);
         s.command_tick = s.tick - 1;
-        for servo in s.servos.iter_mut() {
-            servo.fresh = false.into();
-        }
-        for &(leg, error) in errors {
-            let femur = &mut s.servos[joint_index(leg, JointKind::Femur)];
-            femur.present_units = (i32::from(femur.goal_units) - error) as u16;
-            femur.fresh = true.into();
-        }
         s
     }
 

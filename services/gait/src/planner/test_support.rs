@@ -7,8 +7,11 @@ use hexapod_ipc::messages::{
 use hexapod_ipc::wire::Flag;
 use hexapod_model::TICK_S;
 use hexapod_model::ax12;
-use hexapod_model::legs::{LegId, NUM_JOINTS, NUM_LEGS};
+use hexapod_model::kinematics::JointKind;
+use hexapod_model::legs::{LegId, NUM_JOINTS, NUM_LEGS, joint_index};
 use hexapod_model::robot::RobotModel;
+
+use super::Planner;
 
 /// A servo state whose goals and present positions are `angles`, all fresh,
 /// with no goals in force (a planner's first tick stands up from it).
@@ -25,6 +28,30 @@ pub fn state_with(tick: u64, angles: &[f64; NUM_JOINTS]) -> ServoState {
         reads_this_tick: 18,
         servos,
     }
+}
+
+/// A state at `tick` with the planner's feet as goals and positions, only
+/// the femurs of `errors` fresh, each that many units short of its goal.
+pub fn femurs_read_at(p: &Planner, tick: u64, errors: &[(LegId, i32)]) -> ServoState {
+    let robot = RobotModel::default();
+    let mut angles = [0.0; NUM_JOINTS];
+    for leg in LegId::ALL {
+        let a = robot
+            .leg_geometry(leg)
+            .inverse(&p.feet[leg.index()])
+            .unwrap();
+        angles[leg.index() * 3..leg.index() * 3 + 3].copy_from_slice(&a);
+    }
+    let mut s = state_with(tick, &angles);
+    for servo in s.servos.iter_mut() {
+        servo.fresh = false.into();
+    }
+    for &(leg, error) in errors {
+        let femur = &mut s.servos[joint_index(leg, JointKind::Femur)];
+        femur.present_units = (i32::from(femur.goal_units) - error) as u16;
+        femur.fresh = true.into();
+    }
+    s
 }
 
 /// The default stance's joint angles, all 18.
