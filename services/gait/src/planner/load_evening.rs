@@ -16,7 +16,8 @@
 //! RR carrying 8 and 12 N, RF and RM nothing for 18 ticks, 2 feet down).
 //!
 //! So each standing femur's error, read while the standing legs hold still
-//! (a lone leg swinging forward or going down), is turned into the foot's
+//! but for presses and these moves (a lone leg swinging forward or going
+//! down) and once its goal in force has held two ticks, is turned into the foot's
 //! load in common units (error times the nominal lever over this foot's:
 //! the femur carries the load times the horizontal distance from the femur
 //! joint to the foot, which the blocks vary by a third), the latest of each
@@ -24,9 +25,11 @@
 //! positions, and the foot just read is raised by its excess over that
 //! plane (lowered by its shortfall), `load_evening_m_per_unit` a unit, at
 //! most `MAX_STEP_M` a reading and `MAX_MOVE_M` between two of its
-//! landings. The plane itself (the weight, and where it falls) is left
-//! alone: moving every foot by it would only tilt the body. Four feet read
-//! at least, else there is no departure to see.
+//! landings, never below the deepest a foot may go. The plane itself (the
+//! weight, and where it falls) is left alone: moving every foot by it would
+//! only tilt the body. Four feet read at least, else there is no departure
+//! to see. A foot `stance_load` is pressing is its alone, and a load read
+//! under a femur goal since changed is dropped.
 //!
 //! Measured (N=20 benchmark, 2 reads a tick, against the same worlds
 //! without it): peak femur torque over half of stall in 28 of 100 off-flat
@@ -42,7 +45,8 @@ use hexapod_model::legs::{LegId, NUM_LEGS, joint_index};
 use hexapod_model::plane::Plane;
 use nalgebra::Vector3;
 
-/// Most a foot is moved at one reading: a unit of femur at the stance.
+/// Most a foot is moved at one reading: about two units of femur at the
+/// stance.
 pub(super) const MAX_STEP_M: f64 = 0.001;
 
 /// Most a foot is moved, up or down, between two of its landings.
@@ -71,8 +75,8 @@ const SETTLE_TICKS: u64 = 2;
 pub(super) struct LoadEvening {
     /// Femur error at the nominal lever (units), read this swing.
     pub loads_units: [Option<f64>; NUM_LEGS],
-    /// Each femur's goal in force at the last tick, and the tick it took
-    /// that value.
+    /// Each femur's goal in force as the last state showed it, and the tick
+    /// it took that value.
     pub femur_goal: [Option<(u16, u64)>; NUM_LEGS],
     /// Moved since each leg's last landing, metres (up positive).
     pub moved_m: [f64; NUM_LEGS],
@@ -96,14 +100,22 @@ impl Planner {
 
     /// Takes this tick's fresh standing femurs and moves each one read off
     /// the plane of the others' loads towards it.
-    pub(super) fn even_loads(&mut self, state: &ServoState) {
+    /// Notes each femur's goal in force and since when it holds; a load
+    /// read under another goal (a press, a move of this module, a relief's
+    /// lift) is dropped. Called at every tick, before anything can return.
+    pub(super) fn track_femur_goals(&mut self, state: &ServoState) {
         for leg in LegId::ALL {
+            let i = leg.index();
             let goal = state.servos[joint_index(leg, JointKind::Femur)].goal_units;
-            let held = &mut self.load_evening.femur_goal[leg.index()];
+            let held = &mut self.load_evening.femur_goal[i];
             if held.is_none_or(|(g, _)| g != goal) {
                 *held = Some((goal, state.tick));
+                self.load_evening.loads_units[i] = None;
             }
         }
+    }
+
+    pub(super) fn even_loads(&mut self, state: &ServoState) {
         if !self.loads_are_read() {
             return;
         }
@@ -113,7 +125,10 @@ impl Planner {
             let femur = state.servos[joint_index(leg, JointKind::Femur)];
             let settled = self.load_evening.femur_goal[leg.index()]
                 .is_some_and(|(_, since)| state.tick >= since + SETTLE_TICKS);
-            if !femur.fresh.get() || !settled {
+            // A foot being pressed down until loaded is `stance_load`'s: one
+            // mechanism moves a foot at a time.
+            let pressed = self.stance_load.pressing == Some(leg);
+            if !femur.fresh.get() || !settled || pressed {
                 continue;
             }
             if let Some(scale) = self.lever_scale(leg) {
@@ -148,8 +163,10 @@ impl Planner {
             let step_m = (gain * excess).clamp(-MAX_STEP_M, MAX_STEP_M);
             let moved = self.load_evening.moved_m[i] + step_m;
             let next = foot + Vector3::new(0.0, 0.0, step_m);
+            let floor = self.stance[i].z - self.config.max_depth_m;
             if excess.abs() < 1e-6
                 || moved.abs() > MAX_MOVE_M + 1e-9
+                || next.z < floor
                 || self.robot.leg_geometry(leg).inverse(&next).is_err()
             {
                 continue;
@@ -202,14 +219,20 @@ mod tests {
             done: 0,
         };
         let held = femurs_read_at(&p, 0, &[]);
-        p.even_loads(&held);
+        feel(&mut p, &held);
         p
+    }
+
+    /// One tick of the two steps `Planner::tick` runs.
+    fn feel(p: &mut Planner, state: &ServoState) {
+        p.track_femur_goals(state);
+        p.even_loads(state);
     }
 
     /// `errors` read at tick 10, the goals settled.
     fn read(p: &mut Planner, errors: &[(LegId, i32)]) {
         let state = femurs_read_at(p, 10, errors);
-        p.even_loads(&state);
+        feel(p, &state);
     }
 
     const STANDING: [LegId; 5] = [LegId::LM, LegId::LR, LegId::RF, LegId::RM, LegId::RR];
@@ -289,10 +312,10 @@ mod tests {
         let mut read_rr = |p: &mut Planner| {
             tick += 1;
             let held = femurs_read_at(p, tick, &[]);
-            p.even_loads(&held);
+            feel(p, &held);
             tick += 2;
-            let read = femurs_read_at(p, tick, &[(LegId::RR, 30)]);
-            p.even_loads(&read);
+            let read = femurs_read_at(p, tick, &rr_at(3, 30));
+            feel(p, &read);
         };
         for _ in 0..20 {
             read_rr(&mut p);
@@ -311,11 +334,11 @@ mod tests {
         let rr = LegId::RR.index();
         read(&mut p, &rr_at(3, 9));
         let raised = p.feet[rr].z;
-        // RR's new goal takes force at tick 11; read then and at 12 it
-        // still shows the untravelled step, at 13 it counts.
+        // The new goals take force at tick 11; read then and at 12 the
+        // femurs still show the untravelled steps, at 13 they count.
         for (tick, moves) in [(11, false), (12, false), (13, true)] {
-            let state = femurs_read_at(&p, tick, &[(LegId::RR, 9)]);
-            p.even_loads(&state);
+            let state = femurs_read_at(&p, tick, &rr_at(3, 9));
+            feel(&mut p, &state);
             assert_eq!(p.feet[rr].z > raised + 1e-9, moves, "tick {tick}");
         }
     }
@@ -360,7 +383,7 @@ mod tests {
         p.feet[rr] -= Vector3::new(out.x, out.y, 0.0) * 0.5;
         let held = femurs_read_at(&p, 0, &[]);
         p.load_evening.femur_goal = [None; NUM_LEGS];
-        p.even_loads(&held);
+        feel(&mut p, &held);
         let feet = p.feet;
         let scale = p.lever_scale(LegId::RR).unwrap();
         assert!(
@@ -371,5 +394,19 @@ mod tests {
         for (moved, before) in p.feet.iter().zip(&feet) {
             assert!((moved - before).norm() < 1e-9, "{moved} vs {before}");
         }
+    }
+
+    #[test]
+    fn a_foot_being_pressed_is_left_to_the_press() {
+        let mut p = swinging_forward();
+        let rr = LegId::RR.index();
+        p.stance_load.pressing = Some(LegId::RR);
+        let z = p.feet[rr].z;
+        let mut errors = rr_at(3, 0);
+        errors[0].1 = 6;
+        read(&mut p, &errors);
+        assert_eq!(p.feet[rr].z, z);
+        // The other four are evened among themselves.
+        assert_eq!(p.load_evening.moves, 4);
     }
 }
