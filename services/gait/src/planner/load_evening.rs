@@ -32,10 +32,11 @@
 //! under a femur goal since changed is dropped.
 //!
 //! Measured (N=20 benchmark, 2 reads a tick, against the same worlds
-//! without it): peak femur torque over half of stall in 28 of 100 off-flat
-//! trials against 40, ticks below five feet fewer on every terrain, median
-//! speeds within 1.5 %; without the lever (raw errors) the blocks went
-//! wrong (a landing at 0.80 of stall, one trial at half its speed).
+//! without it): no landing over half of stall (one before), peak femur
+//! torque over half of stall in 27 of 100 off-flat trials against 40, ticks
+//! below five feet fewer on every terrain but flat, median speeds within
+//! 1 %; without the lever (raw errors) the blocks went wrong (a landing at
+//! 0.80 of stall, one trial at half its speed).
 
 use super::pattern::{Pattern, members};
 use super::{Planner, Stage};
