@@ -41,7 +41,7 @@ const HISTORY: usize = NUM_LEGS + 1;
 /// present angle shows where it stands: the state that first shows a goal
 /// in force was read at most 16 ms into the move, and a small move takes
 /// about one more tick.
-const SETTLE_TICKS: u64 = 2;
+pub(super) const SETTLE_TICKS: u64 = 2;
 
 /// The stance feet after one body shift.
 #[derive(Debug, Clone)]
@@ -117,6 +117,14 @@ impl Odometry {
         let world = (last.position_m - first.position_m) / dt;
         let body = Rotation2::new(-last.heading_rad) * world;
         (body.x, body.y, (last.heading_rad - first.heading_rad) / dt)
+    }
+}
+
+impl Odometry {
+    /// The tick from which `joint`'s goal in force, as the last state showed
+    /// it, applies (`None` before the first state).
+    pub(super) fn goal_since_tick(&self, joint: usize) -> Option<u64> {
+        self.goal[joint].map(|(_, since)| since)
     }
 }
 

@@ -38,7 +38,7 @@
 //! 1 %; without the lever (raw errors) the blocks went wrong (a landing at
 //! 0.80 of stall, one trial at half its speed).
 
-use super::pattern::{Pattern, members};
+use super::heading::SETTLE_TICKS;
 use super::{Planner, Stage};
 use hexapod_ipc::messages::ServoState;
 use hexapod_model::kinematics::JointKind;
@@ -61,24 +61,15 @@ const MIN_FEET: usize = 4;
 /// below says nothing about how far clear.
 const UNLOADED_ERROR_UNITS: f64 = -1.0;
 
-/// A femur's reading counts once its goal in force has held this many
-/// ticks: read right after a goal step (0.7 ms after the write at 1 ms
-/// latency) the femur shows the untravelled step as error, so at 18 reads
-/// a tick a foot just raised reads light and is put back down (auto at 18
-/// reads on the turn course: peak 0.69 of stall before the evening, 0.79
-/// with every reading taken, 0.69 with this wait). Leg odometry waits as
-/// long for the same reason.
-const SETTLE_TICKS: u64 = 2;
-
 /// The latest load of each standing foot this swing, and how far each foot
 /// has been moved since it landed.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub(super) struct LoadEvening {
-    /// Femur error at the nominal lever (units), read this swing.
-    pub loads_units: [Option<f64>; NUM_LEGS],
-    /// Each femur's goal in force as the last state showed it, and the tick
-    /// it took that value.
-    pub femur_goal: [Option<(u16, u64)>; NUM_LEGS],
+    /// Femur error at the nominal lever (units), read this swing, and the
+    /// tick from which the goal it was read under applies: a load read
+    /// under a goal since changed (a press, a move of this module, a
+    /// relief's lift) no longer counts.
+    pub loads_units: [Option<(f64, u64)>; NUM_LEGS],
     /// Moved since each leg's last landing, metres (up positive).
     pub moved_m: [f64; NUM_LEGS],
     /// Feet moved, for the log.
@@ -92,30 +83,26 @@ impl Planner {
     /// it).
     fn loads_are_read(&self) -> bool {
         self.config.load_evening_m_per_unit > 0.0
-            && self.senses()
-            && self.to_stance.is_none()
-            && self.pattern == Pattern::Pentapod
-            && members(&self.swing).count() == 1
+            && self.stance_is_felt()
             && matches!(self.stage, Stage::Forward { .. } | Stage::Down { .. })
     }
 
-    /// Takes this tick's fresh standing femurs and moves each one read off
-    /// the plane of the others' loads towards it.
-    /// Notes each femur's goal in force and since when it holds; a load
-    /// read under another goal (a press, a move of this module, a relief's
-    /// lift) is dropped. Called at every tick, before anything can return.
-    pub(super) fn track_femur_goals(&mut self, state: &ServoState) {
-        for leg in LegId::ALL {
-            let i = leg.index();
-            let goal = state.servos[joint_index(leg, JointKind::Femur)].goal_units;
-            let held = &mut self.load_evening.femur_goal[i];
-            if held.is_none_or(|(g, _)| g != goal) {
-                *held = Some((goal, state.tick));
-                self.load_evening.loads_units[i] = None;
-            }
-        }
+    /// The tick from which `leg`'s femur goal in force applies, as leg
+    /// odometry keeps it (updated at every tick, before anything can
+    /// return).
+    fn femur_goal_since(&self, leg: LegId) -> Option<u64> {
+        self.odometry
+            .goal_since_tick(joint_index(leg, JointKind::Femur))
     }
 
+    /// Takes this tick's fresh standing femurs and moves each one read off
+    /// the plane of the others' loads towards it. A reading counts once its
+    /// goal in force has held `SETTLE_TICKS`, as for leg odometry: read
+    /// right after a goal step (0.7 ms after the write at 1 ms latency) the
+    /// femur shows the untravelled step as error, so at 18 reads a tick a
+    /// foot just raised read light and was put back down (auto at 18 reads
+    /// on the turn course: peak 0.69 of stall before the evening, 0.79 with
+    /// every reading taken, 0.69 with the wait).
     pub(super) fn even_loads(&mut self, state: &ServoState) {
         if !self.loads_are_read() {
             return;
@@ -124,8 +111,8 @@ impl Planner {
         let mut fresh = Vec::new();
         for leg in LegId::ALL.into_iter().filter(|l| !swing[l.index()]) {
             let femur = state.servos[joint_index(leg, JointKind::Femur)];
-            let settled = self.load_evening.femur_goal[leg.index()]
-                .is_some_and(|(_, since)| state.tick >= since + SETTLE_TICKS);
+            let since = self.femur_goal_since(leg);
+            let settled = since.is_some_and(|t| state.tick >= t + SETTLE_TICKS);
             // A foot being pressed down until loaded is `stance_load`'s: one
             // mechanism moves a foot at a time.
             let pressed = self.stance_load.pressing == Some(leg);
@@ -134,16 +121,16 @@ impl Planner {
             }
             if let Some(scale) = self.lever_scale(leg) {
                 let error = f64::from(femur.error_units()).max(UNLOADED_ERROR_UNITS);
-                self.load_evening.loads_units[leg.index()] = Some(error * scale);
+                self.load_evening.loads_units[leg.index()] = since.map(|t| (error * scale, t));
                 fresh.push(leg);
             }
         }
         let read: Vec<Vector3<f64>> = LegId::ALL
             .iter()
             .filter(|l| !swing[l.index()])
-            .filter_map(|l| {
+            .filter_map(|&l| {
                 let foot = self.feet[l.index()];
-                self.load_evening.loads_units[l.index()]
+                self.load_now(l)
                     .map(|load| Vector3::new(foot.x, foot.y, load))
             })
             .collect();
@@ -156,7 +143,7 @@ impl Planner {
         let gain = self.config.load_evening_m_per_unit;
         for leg in fresh {
             let i = leg.index();
-            let Some(load) = self.load_evening.loads_units[i] else {
+            let Some(load) = self.load_now(leg) else {
                 continue;
             };
             let foot = self.feet[i];
@@ -179,6 +166,13 @@ impl Planner {
             // its next fit, as it does a pressed foot.
             self.odometry.pressed_mask |= 1 << i;
         }
+    }
+
+    /// `leg`'s load read this swing, if its femur goal has not changed
+    /// since.
+    fn load_now(&self, leg: LegId) -> Option<f64> {
+        let (load, since) = self.load_evening.loads_units[leg.index()]?;
+        (self.femur_goal_since(leg) == Some(since)).then_some(load)
     }
 
     /// The nominal lever over `leg`'s (femur joint to foot, horizontal), by
@@ -226,7 +220,7 @@ mod tests {
 
     /// One tick of the two steps `Planner::tick` runs.
     fn feel(p: &mut Planner, state: &ServoState) {
-        p.track_femur_goals(state);
+        p.odometry_tick(state);
         p.even_loads(state);
     }
 
@@ -383,7 +377,6 @@ mod tests {
         let out = (points.foot - points.femur_joint).xy();
         p.feet[rr] -= Vector3::new(out.x, out.y, 0.0) * 0.5;
         let held = femurs_read_at(&p, 0, &[]);
-        p.load_evening.femur_goal = [None; NUM_LEGS];
         feel(&mut p, &held);
         let feet = p.feet;
         let scale = p.lever_scale(LegId::RR).unwrap();

@@ -474,7 +474,6 @@ impl Planner {
         self.steering.now_tick = tick;
         self.odometry_tick(state);
         self.note_femur_readings(state);
-        self.track_femur_goals(state);
         // Whether the contact detector has a calibration: its own word when
         // it speaks (it may have restarted without one), else whether its
         // calibration message is here.

@@ -88,7 +88,7 @@ pub(super) struct StanceLoad {
 impl Planner {
     /// Whether this tick's stage lets the standing feet be felt: a sensing
     /// pentapod with a lone leg swinging forward or going down.
-    fn stance_is_felt(&self) -> bool {
+    pub(super) fn stance_is_felt(&self) -> bool {
         self.senses()
             && self.to_stance.is_none()
             && self.pattern == Pattern::Pentapod
