@@ -34,22 +34,30 @@ pub struct PhysicsSettings {
 const TOUCH_MIN_IMPULSE_NS: f64 = 1e-6;
 
 impl Default for PhysicsSettings {
-    /// 11 steps of 3 ms a tick, one solver iteration (substep) each with 2
+    /// 11 steps of 3 ms a tick, one solver iteration (substep) each with 8
     /// Gauss-Seidel passes. Collisions are found and the servo reads
     /// sampled every 3 ms, as with rapier's default of 4 iterations, which
     /// made 44 substeps of 0.75 ms a tick and ran whole trials at 4.0x real
-    /// time. The passes hold static friction: standing on a 20 deg ramp at
-    /// friction 0.8 the feet crept 0.3-1.3 mm in 5 s at 4 iterations,
-    /// 1.6-5.6 mm at 1 iteration of 1 pass, 0.1-0.6 mm at 1 of 2. (4
-    /// passes: 0.01-0.07 mm, but the standing robot settles with its middle
-    /// feet carrying 2.2 N against 3.8 N on the others, and 3 units of
-    /// femur error where every other setting shows 2.) The randomised
-    /// benchmark decides: see "Speed and the physics step" in README.
+    /// time. The passes are nearly free next to a substep's mass matrix,
+    /// and they decide whether the contact forces are solved at all. The
+    /// stand check's foot forces (`--stand 3`, flat ground) at 1, 2, 4, 8,
+    /// 16 and 32 passes: every foot 3.0-3.4 N at 1 and 2, then middle feet
+    /// 2.24, 2.27, 2.28, 2.28 N and the others 3.67-3.78 N from 4 passes
+    /// on. The stance, which five of the six feet would hold, has one
+    /// answer, and 2 passes stopped short of it with the weight spread
+    /// evenly: a kinder robot than the one simulated. Unconverged, the
+    /// impulses also depend on the order the solver visits the legs in
+    /// (left first): an open-loop walk and its mirror image (the same
+    /// gait started at RF instead of LF) both turned the body clockwise,
+    /// by 0.33 and 0.21 deg over 0.9 m at 2 passes, and by opposite
+    /// amounts within a few hundredths at 8 (`tests/mirror.rs`). Static
+    /// friction holds better too: standing on a 20 deg ramp at friction
+    /// 0.8 the feet crept 0.01-0.07 mm in 5 s at 4 passes, 0.1-0.6 mm at 2.
     fn default() -> Self {
         Self {
             substeps: 11,
             solver_iterations: 1,
-            pgs_iterations: 2,
+            pgs_iterations: 8,
         }
     }
 }
