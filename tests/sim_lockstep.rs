@@ -172,9 +172,11 @@ fn stand_check_prints_its_figures_as_one_json_line_last() {
         // The load shows as femur position error (paper: a few units).
         let error = leg["femur_error_units"].as_f64().unwrap();
         assert!((2.0..=9.0).contains(&error), "{leg}");
-        // Each foot carries about a sixth of the weight.
-        let force = leg["foot_force_n"].as_f64().unwrap();
-        assert!((force / weight_n - 1.0 / 6.0).abs() < 0.05, "{leg}");
+        // Each foot carries part of the weight, not an even sixth (about
+        // 0.12 of it on a middle foot, 0.19 on the others: see
+        // `services/sim/tests/mirror.rs`).
+        let share = leg["foot_force_n"].as_f64().unwrap() / weight_n;
+        assert!((0.1..0.25).contains(&share), "{leg}");
     }
 }
 
