@@ -76,7 +76,8 @@ fn tactile_tripod_walks_at_eighteen_reads_a_tick() {
     // a group lifted during the body shift, the body sped up 4 m/s^2 on
     // the three feet left, their centre of pressure went 3 cm behind the
     // body centre and the front one let go for part of a tick (two feet in
-    // 1 of 213 ticks; README, "Physics settings and why").
+    // 1 of 213 ticks; README, "Faster gaits", "The tripod on two feet for a
+    // moment").
     let report = trial_with(
         "name = \"short-flat-tripod\"\ngoal_x_m = 0.3\ntime_limit_s = 40\nfriction = 0.8\n",
         "tripod",

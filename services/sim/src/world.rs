@@ -43,7 +43,7 @@ impl Default for PhysicsSettings {
     /// stand check's foot forces (`--stand 3`, flat ground) at 1, 2, 4, 8,
     /// 16 and 32 passes: every foot 3.0-3.4 N at 1 and 2, then middle feet
     /// 2.24, 2.27, 2.28, 2.28 N and the others 3.67-3.78 N from 4 passes
-    /// on. The stance, which five of the six feet would hold, has one
+    /// on. The stance, six feet where three fix the forces, has one
     /// answer, and 2 passes stopped short of it with the weight spread
     /// evenly: a kinder robot than the one simulated. Unconverged, the
     /// impulses also depend on the order the solver visits the legs in

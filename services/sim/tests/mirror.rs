@@ -1,9 +1,12 @@
-//! The simulated robot is left-right symmetric, so its physics must be too:
-//! a walk and its mirror image turn the body by opposite amounts, and the
-//! statically indeterminate stance settles on the forces a converged solver
-//! gives. Both failed with 2 Gauss-Seidel passes a physics step (see
+//! The contact forces are solved: the statically indeterminate stance (six
+//! feet, more than the three that fix the forces) settles on the forces a
+//! converged solver gives, and an open-loop walk and its mirror image (the
+//! robot is left-right symmetric) turn the body by opposite amounts. Both
+//! failed with 2 Gauss-Seidel passes a physics step (see
 //! `PhysicsSettings::default`): the weight spread evenly over the feet, and
-//! every walk, mirrored or not, turned clockwise. Real physics, in-process.
+//! the walk turned clockwise whether mirrored or not. (The gaits' own walks
+//! are still not mirror-exact with the gear backlash: README, "Physics
+//! settings and why".) Real physics, in-process.
 
 use hexapod_model::ax12;
 use hexapod_model::legs::LegId;
@@ -108,8 +111,8 @@ fn a_walk_and_its_mirror_image_turn_the_body_by_opposite_amounts() {
 
 #[test]
 fn the_stance_settles_on_the_forces_of_a_converged_solver() {
-    // Five of six feet would hold the body, so the six forces depend on
-    // how far the contact solver gets; 32 passes is past any change.
+    // Six feet, and three fix the forces: the rest depends on how far the
+    // contact solver gets; 32 passes is past any change.
     let forces = |settings: PhysicsSettings| {
         let (_, mut world) = flat_world(settings);
         let report = stand::run(&mut world, 3.0);
@@ -134,10 +137,12 @@ fn the_stance_settles_on_the_forces_of_a_converged_solver() {
     // sideways by friction as the legs' springs settle): the middle feet
     // carry about 2.3 N, the others 3.7 N. At 2 passes every foot had
     // 3.0-3.4 N.
-    let middle = converged[LegId::LM.index()];
-    let corner = converged[LegId::LF.index()];
-    assert!(
-        middle < 0.8 * corner,
-        "middle {middle:.2} N, corner {corner:.2} N"
-    );
+    for forces in [&default, &converged] {
+        let middle = forces[LegId::LM.index()];
+        let corner = forces[LegId::LF.index()];
+        assert!(
+            middle < 0.8 * corner,
+            "middle {middle:.2} N, corner {corner:.2} N"
+        );
+    }
 }
