@@ -84,12 +84,7 @@ fn tactile_tripod_walks_at_eighteen_reads_a_tick() {
         &["--reads-per-tick", "18"],
     );
     assert_eq!(report["success"], true, "{report}");
-    let by_feet: Vec<u64> = report["ticks_by_feet_down"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|n| n.as_u64().unwrap())
-        .collect();
+    let by_feet = common::ticks_by_feet_down(&report);
     let below_three: u64 = by_feet[..3].iter().sum();
     let all: u64 = by_feet.iter().sum();
     assert!(100 * below_three <= all, "{report}");

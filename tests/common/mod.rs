@@ -245,16 +245,21 @@ pub fn processes_in_namespace(prefix: &str) -> Vec<u32> {
     found
 }
 
-/// Fewer than five feet down in at most `share` of a report's ticks, and
-/// `fewest` feet at the fewest: the pentapod's support, one foot in the
-/// air at a time.
-pub fn assert_support(report: &serde_json::Value, share: f64, fewest: u64) {
-    let by_feet: Vec<u64> = report["ticks_by_feet_down"]
+/// The report's ticks by the fewest feet down in them (index: feet, 0-6).
+pub fn ticks_by_feet_down(report: &serde_json::Value) -> Vec<u64> {
+    report["ticks_by_feet_down"]
         .as_array()
         .unwrap()
         .iter()
         .map(|n| n.as_u64().unwrap())
-        .collect();
+        .collect()
+}
+
+/// Fewer than five feet down in at most `share` of a report's ticks, and
+/// `fewest` feet at the fewest: the pentapod's support, one foot in the
+/// air at a time.
+pub fn assert_support(report: &serde_json::Value, share: f64, fewest: u64) {
+    let by_feet = ticks_by_feet_down(report);
     let below_five: u64 = by_feet[..5].iter().sum();
     let all: u64 = by_feet.iter().sum();
     assert!(

@@ -18,14 +18,7 @@ use nalgebra::Vector3;
 
 /// The pentapod's order. Its mirror image (left and right swapped) is the
 /// same cycle started at RF, three legs on.
-const ORDER: [LegId; 6] = [
-    LegId::LF,
-    LegId::RR,
-    LegId::LM,
-    LegId::RF,
-    LegId::LR,
-    LegId::RM,
-];
+const ORDER: [LegId; 6] = LegId::GAIT_ORDER;
 
 /// Stride of the open-loop walk below; the body moves a sixth of it a step.
 const STRIDE_M: f64 = 0.09;
