@@ -48,9 +48,9 @@ fn standing_on_flat_ground_carries_the_weight_on_the_feet() {
             leg.leg,
             leg.femur_error_units
         );
-        // Each foot carries part of the weight, none an even sixth: five
-        // feet would hold the body, and the solved stance puts about 0.12
-        // of it on each middle foot and 0.19 on the others (see
+        // Each foot carries part of the weight, none an even sixth: six
+        // feet where three fix the forces, and the solved stance puts about
+        // 0.12 of it on each middle foot and 0.19 on the others (see
         // `tests/mirror.rs`).
         let share = leg.foot_force_n / report.weight_n;
         assert!(

@@ -118,9 +118,7 @@ impl Odometry {
         let body = Rotation2::new(-last.heading_rad) * world;
         (body.x, body.y, (last.heading_rad - first.heading_rad) / dt)
     }
-}
 
-impl Odometry {
     /// The tick from which `joint`'s goal in force, as the last state showed
     /// it, applies (`None` before the first state).
     pub(super) fn goal_since_tick(&self, joint: usize) -> Option<u64> {
