@@ -70,26 +70,19 @@ fn adaptive_gait_walks_over_rough_ground() {
 #[test]
 fn tactile_tripod_walks_at_eighteen_reads_a_tick() {
     // A 1 ms adapter latency: every femur is read every tick, so three legs
-    // feel for the ground at once; three feet stand at all times but
-    // moments. Issue 11 asks for three throughout, which the solved
-    // physics (8 Gauss-Seidel passes) does not give: at the course's end
-    // a group lifted during the body shift, the body sped up 4 m/s^2 on
-    // the three feet left, their centre of pressure went 3 cm behind the
-    // body centre and the front one let go for part of a tick (two feet in
-    // 1 of 213 ticks; README, "Faster gaits", "The tripod on two feet for a
-    // moment").
+    // feel for the ground at once; at least three feet stand throughout.
+    // A group that lifts into the body shift makes the shift slow enough
+    // for the feet left to hold the body's acceleration (in the solved
+    // physics, before that bound, the front foot let go for part of a tick;
+    // README, "Faster gaits", "The tripod on two feet for a moment").
     let report = trial_with(
         "name = \"short-flat-tripod\"\ngoal_x_m = 0.3\ntime_limit_s = 40\nfriction = 0.8\n",
         "tripod",
         &["--reads-per-tick", "18"],
     );
     assert_eq!(report["success"], true, "{report}");
-    let by_feet = common::ticks_by_feet_down(&report);
-    let below_three: u64 = by_feet[..3].iter().sum();
-    let all: u64 = by_feet.iter().sum();
-    assert!(100 * below_three <= all, "{report}");
     assert!(
-        report["min_support_legs"].as_u64().unwrap() >= 2,
+        report["min_support_legs"].as_u64().unwrap() >= 3,
         "{report}"
     );
     assert!(

@@ -6,15 +6,23 @@
 //! the mean speed at its middle and take half as long again. Body shifts,
 //! carried by the standing legs, keep the smoothstep.
 
-use super::{CarriedShift, Planner, pattern};
-use hexapod_model::TICK_S;
+use super::pattern::{self, LegSet};
+use super::{CarriedShift, Planner};
 use hexapod_model::kinematics::LegAngles;
 use hexapod_model::legs::{LegId, NUM_LEGS};
+use hexapod_model::{GRAVITY_M_S2, TICK_S};
 use nalgebra::Vector3;
 
 /// Longest a paced move may take (a move that needs more is not sped up
 /// further: its joint steps are then below the limit anyway).
 const MAX_MOVE_TICKS: u32 = 30;
+
+/// How far inside the standing feet's polygon a multi-leg gait's carried
+/// shift keeps the zero-moment point (`Planner::tipping_bound_shift_ticks`):
+/// at 1 cm the tripod kept three feet where it had stood on two, at 5.2
+/// cm/s on flat ground against 5.5 (1.5 cm: the same; a flat 1.5 m/s^2
+/// bound instead: 4.2 cm/s).
+const ZMP_KEEP_INSIDE_M: f64 = 0.01;
 
 impl Planner {
     /// Ticks for the swing legs to go from `from` to `to` along the
@@ -103,6 +111,31 @@ impl Planner {
                 })
             })
             .unwrap_or(MAX_MOVE_TICKS)
+    }
+
+    /// Ticks, at least, for a shift `carry` that a multi-leg group lifts
+    /// into at once. On the feet left standing the body's acceleration `a`
+    /// moves the zero-moment point `h a / g` away from under the body's
+    /// centre (h its height above the feet), and the smoothstep asks its
+    /// peak `6 d / T^2` (d the move, T its time) just as the group lifts:
+    /// a tripod's 3.5 cm in 4 ticks asked 12 m/s^2, the servos gave 4, the
+    /// centre of pressure went 3-4 cm back and the front foot let go. So
+    /// the shift takes long enough for the point to stay
+    /// `ZMP_KEEP_INSIDE_M` inside the standing feet's polygon at the shift's
+    /// start and end (where it accelerates and where it slows). The
+    /// pentapod's lifting foot follows its own path (`carried_lift_ticks`),
+    /// and its five standing feet leave it a wider polygon.
+    pub(super) fn tipping_bound_shift_ticks(&self, carry: &CarriedShift, swing: &LegSet) -> u32 {
+        let margin_m = pattern::support_margin_m(&self.feet, swing).min(pattern::support_margin_m(
+            &carry.feet_after(carry.ticks),
+            swing,
+        ));
+        let room_m = (margin_m - ZMP_KEEP_INSIDE_M).max(ZMP_KEEP_INSIDE_M / 2.0);
+        let height_m = self.robot.stance.body_height_m;
+        let max_accel_m_s2 = room_m * GRAVITY_M_S2 / height_m;
+        let move_m = carry.origin.xy().norm();
+        let time_s = (6.0 * move_m / max_accel_m_s2).sqrt();
+        ((time_s / TICK_S).ceil() as u32).clamp(1, MAX_MOVE_TICKS)
     }
 
     /// The fewest ticks (at least `min_move_ticks`) in which no joint of
@@ -241,6 +274,41 @@ mod tests {
             ..carry
         };
         assert_eq!(p.carried_lift_ticks(&still, alone, lift), alone);
+    }
+
+    /// Three standing feet whose polygon's nearest edge is the front one,
+    /// 6 cm ahead of the body's centre (the back corner is 0.24 m from
+    /// the long edges); the body 0.1 m above them. A shift 2 cm back into
+    /// which the group lifts may accelerate the body (6 - 1) cm x g / 0.1
+    /// m = 4.905 m/s^2: the smoothstep's 6 x 0.02 / T^2 asks that at T =
+    /// 0.156 s, 4.74 ticks, so 5. With 1.2 cm of margin the room is
+    /// clamped to half a centimetre (0.49 m/s^2): a 3 cm shift takes
+    /// sqrt(6 x 0.03 / 0.4905) = 0.606 s, 18.4 ticks, so 19.
+    #[test]
+    fn a_carried_shift_is_slow_enough_not_to_tip_the_feet_left() {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Tripod));
+        assert_eq!(p.robot.stance.body_height_m, 0.1);
+        let swing = pattern::set_of(&[LegId::LM, LegId::RF, LegId::RR]);
+        let front = |p: &mut Planner, x: f64| {
+            p.feet[LegId::LF.index()] = Vector3::new(x, 0.3, -0.1);
+            p.feet[LegId::RM.index()] = Vector3::new(x, -0.3, -0.1);
+            p.feet[LegId::LR.index()] = Vector3::new(-0.5, 0.0, -0.1);
+        };
+        front(&mut p, 0.06);
+        let carry = |p: &Planner, back_m: f64| CarriedShift {
+            feet: p.feet,
+            rotation: UnitQuaternion::identity(),
+            origin: Vector3::new(-back_m, 0.0, 0.0),
+            ticks: 4,
+            lift_delay: 0,
+            stopped: false,
+        };
+        assert!((pattern::support_margin_m(&p.feet, &swing) - 0.06).abs() < 1e-12);
+        assert_eq!(p.tipping_bound_shift_ticks(&carry(&p, 0.02), &swing), 5);
+        front(&mut p, 0.012);
+        assert_eq!(p.tipping_bound_shift_ticks(&carry(&p, 0.03), &swing), 19);
+        // No move, no acceleration.
+        assert_eq!(p.tipping_bound_shift_ticks(&carry(&p, 0.0), &swing), 1);
     }
 
     #[test]
