@@ -20,9 +20,14 @@ const MAX_MOVE_TICKS: u32 = 30;
 /// How far inside the standing feet's polygon a multi-leg gait's carried
 /// shift keeps the zero-moment point (`Planner::tipping_bound_shift_ticks`):
 /// at 1 cm the tripod kept three feet where it had stood on two, at 5.2
-/// cm/s on flat ground against 5.5 (1.5 cm: the same; a flat 1.5 m/s^2
+/// cm/s on flat ground against 5.5 (1.5 cm: speeds within 0.11 cm/s, but
+/// the ripple on rough ground on two feet for 3 ticks; a fixed 1.5 m/s^2
 /// bound instead: 4.2 cm/s).
 const ZMP_KEEP_INSIDE_M: f64 = 0.01;
+
+/// The smoothstep `s = 3 t^2 - 2 t^3` (`super::smooth`) over a unit move
+/// in unit time: `s'' = 6 - 12 t`, largest at its ends.
+const SMOOTHSTEP_PEAK_ACCEL: f64 = 6.0;
 
 impl Planner {
     /// Ticks for the swing legs to go from `from` to `to` along the
@@ -116,25 +121,29 @@ impl Planner {
     /// Ticks, at least, for a shift `carry` that a multi-leg group lifts
     /// into at once. On the feet left standing the body's acceleration `a`
     /// moves the zero-moment point `h a / g` away from under the body's
-    /// centre (h its height above the feet), and the smoothstep asks its
-    /// peak `6 d / T^2` (d the move, T its time) just as the group lifts:
-    /// a tripod's 3.5 cm in 4 ticks asked 12 m/s^2, the servos gave 4, the
-    /// centre of pressure went 3-4 cm back and the front foot let go. So
-    /// the shift takes long enough for the point to stay
+    /// centre (h the stance's nominal body height), and the smoothstep asks
+    /// its peak `6 d / T^2` (d the move, T its time) just as the group
+    /// lifts: a tripod's 3.5 cm in 4 ticks asked 12 m/s^2, the servos gave
+    /// 4, the centre of pressure went 3-4 cm back and the front foot let
+    /// go. So the shift takes long enough for the point to stay
     /// `ZMP_KEEP_INSIDE_M` inside the standing feet's polygon at the shift's
-    /// start and end (where it accelerates and where it slows). The
-    /// pentapod's lifting foot follows its own path (`carried_lift_ticks`),
-    /// and its five standing feet leave it a wider polygon.
+    /// start and end, where it accelerates and where it slows (the
+    /// acceleration falls to nothing half way). A group lifts only onto a
+    /// polygon `MIN_SUPPORT_MARGIN_M` (3 cm) wide at both ends, so the room
+    /// is 2 cm or more; the floor of half the keep only bounds the time.
+    /// At most `MAX_MOVE_TICKS`, which a move of 8 cm or more on the
+    /// narrowest room would need. The pentapod's lifting foot follows its
+    /// own path (`carried_lift_ticks`), and its five standing feet leave it
+    /// a wider polygon.
     pub(super) fn tipping_bound_shift_ticks(&self, carry: &CarriedShift, swing: &LegSet) -> u32 {
-        let margin_m = pattern::support_margin_m(&self.feet, swing).min(pattern::support_margin_m(
-            &carry.feet_after(carry.ticks),
-            swing,
-        ));
-        let room_m = (margin_m - ZMP_KEEP_INSIDE_M).max(ZMP_KEEP_INSIDE_M / 2.0);
+        let start_margin_m = pattern::support_margin_m(&self.feet, swing);
+        let end_margin_m = pattern::support_margin_m(&carry.feet_after(carry.ticks), swing);
+        let room_m =
+            (start_margin_m.min(end_margin_m) - ZMP_KEEP_INSIDE_M).max(ZMP_KEEP_INSIDE_M / 2.0);
         let height_m = self.robot.stance.body_height_m;
         let max_accel_m_s2 = room_m * GRAVITY_M_S2 / height_m;
         let move_m = carry.origin.xy().norm();
-        let time_s = (6.0 * move_m / max_accel_m_s2).sqrt();
+        let time_s = (SMOOTHSTEP_PEAK_ACCEL * move_m / max_accel_m_s2).sqrt();
         ((time_s / TICK_S).ceil() as u32).clamp(1, MAX_MOVE_TICKS)
     }
 
@@ -277,13 +286,16 @@ mod tests {
     }
 
     /// Three standing feet whose polygon's nearest edge is the front one,
-    /// 6 cm ahead of the body's centre (the back corner is 0.24 m from
-    /// the long edges); the body 0.1 m above them. A shift 2 cm back into
+    /// 6 cm ahead of the body's centre (the centre is 0.236 m from the two
+    /// long edges); the body 0.1 m above them. A shift 2 cm back into
     /// which the group lifts may accelerate the body (6 - 1) cm x g / 0.1
     /// m = 4.905 m/s^2: the smoothstep's 6 x 0.02 / T^2 asks that at T =
-    /// 0.156 s, 4.74 ticks, so 5. With 1.2 cm of margin the room is
-    /// clamped to half a centimetre (0.49 m/s^2): a 3 cm shift takes
-    /// sqrt(6 x 0.03 / 0.4905) = 0.606 s, 18.4 ticks, so 19.
+    /// 0.156 s, 4.74 ticks, so 5. Shifted 2 cm forward instead, the body
+    /// ends 4 cm from the front edge: (4 - 1) cm x g / 0.1 m = 2.943
+    /// m/s^2, T = sqrt(6 x 0.02 / 2.943) = 0.202 s, 6.12 ticks, so 7. With
+    /// 1.2 cm of margin the room is clamped to half a centimetre (0.49
+    /// m/s^2): a 3 cm shift back takes sqrt(6 x 0.03 / 0.4905) = 0.606 s,
+    /// 18.4 ticks, so 19.
     #[test]
     fn a_carried_shift_is_slow_enough_not_to_tip_the_feet_left() {
         let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Tripod));
@@ -305,6 +317,7 @@ mod tests {
         };
         assert!((pattern::support_margin_m(&p.feet, &swing) - 0.06).abs() < 1e-12);
         assert_eq!(p.tipping_bound_shift_ticks(&carry(&p, 0.02), &swing), 5);
+        assert_eq!(p.tipping_bound_shift_ticks(&carry(&p, -0.02), &swing), 7);
         front(&mut p, 0.012);
         assert_eq!(p.tipping_bound_shift_ticks(&carry(&p, 0.03), &swing), 19);
         // No move, no acceleration.
