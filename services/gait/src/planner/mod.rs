@@ -649,7 +649,8 @@ impl Planner {
             // The lift takes this long anyway: a shift as slow costs no
             // time and asks the standing legs less.
             c.ticks = c.ticks.max(ticks);
-            if self.pattern != Pattern::Pentapod && members(&swing).count() > 1 {
+            // A group lifting together (never the pentapod's lone leg).
+            if members(&swing).count() > 1 {
                 c.ticks = c.ticks.max(self.tipping_bound_shift_ticks(c, &swing));
             }
         }
