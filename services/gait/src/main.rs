@@ -39,12 +39,24 @@ struct Args {
     /// against the yaw the stance feet show).
     #[arg(long)]
     heading_hold: bool,
+    /// The servo side is a lockstep simulator, whose time stands still
+    /// while this process waits: wait for the contact detector's answer to
+    /// each state and the leveller's answer to each request as long as they
+    /// take (up to `LOCKSTEP_PEER_WAIT`), as on a machine with nothing
+    /// else to run, so that a trial's outcome does not depend on how busy
+    /// the machine is. In real time the waits end with the tick's budget.
+    #[arg(long)]
+    lockstep: bool,
 }
 
 /// Longest wait for the contact detector's answer to a state.
 const CONTACT_WAIT: Duration = Duration::from_millis(20);
 /// Longest wait for the leveller's answer to a request.
 const LEVEL_WAIT: Duration = Duration::from_millis(50);
+/// Longest wait for either answer in lockstep (`--lockstep`). The peers
+/// answer in a millisecond or two; a peer that died and restarts costs a
+/// second a tick of wall time (simulated time waits) until it is back.
+const LOCKSTEP_PEER_WAIT: Duration = Duration::from_secs(1);
 
 fn main() -> ExitCode {
     main_of("hexapod-gait", || run(&Args::parse()))
@@ -86,6 +98,11 @@ fn run(args: &Args) -> Result<(), BoxError> {
         p
     };
     let mut planner = new_planner(robot);
+    let (contact_wait, level_wait) = if args.lockstep {
+        (LOCKSTEP_PEER_WAIT, LOCKSTEP_PEER_WAIT)
+    } else {
+        (CONTACT_WAIT, LEVEL_WAIT)
+    };
     let mut last_walk_mode = None;
     let mut calibration: Option<ContactCalibration> = None;
     let mut target: Option<BodyTarget> = None;
@@ -109,7 +126,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
             calibration = None;
         }
         let contact = if planner::senses(config.kind) {
-            contacts.wait_for(Instant::now() + CONTACT_WAIT, |c| c.tick == state.tick)?
+            contacts.wait_for(Instant::now() + contact_wait, |c| c.tick == state.tick)?
         } else {
             None
         };
@@ -156,7 +173,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
             requests.send(request)?;
             // Give the leveller a moment: an answer within the tick starts
             // the body shift at once (paced gaits), else it is there next tick.
-            let answer = targets.wait_for(Instant::now() + LEVEL_WAIT, |t| {
+            let answer = targets.wait_for(Instant::now() + level_wait, |t| {
                 t.request_id == request.request_id
             })?;
             if let Some(a) = &answer

@@ -264,6 +264,9 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
                 ("clock", "lockstep"),
             ],
         )?;
+        // Lockstep: the gait waits for its peers' answers however busy the
+        // machine (see `hexapod-gait --lockstep`).
+        plan.add_args("gait", &["--lockstep"])?;
         // The direct simulator reads as the bus would at this latency: as
         // many servos a tick as the bus timing fits (or fewer, if asked),
         // at the bus's moments.
