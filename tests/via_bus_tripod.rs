@@ -1,0 +1,46 @@
+//! The real robot's fast path: with the adapter's latency timer at 1 ms the
+//! bus master reads every servo every tick, so the tactile tripod (three
+//! legs feeling for the ground at once) runs through `hexapod-bus` and real
+//! Protocol 1.0 bytes on the simulator's virtual chain, in real time. It
+//! must walk as the direct simulator does on the same course: issue 11's
+//! tripod bounds (three feet throughout, peak femur torque at most 0.5 of
+//! stall, no body contact) and issue 10's tilt bound (at most 3 deg above
+//! the direct trial's).
+//!
+//! Its own test binary: cargo runs test binaries one after another, so this
+//! real-time trial never shares the machine with the lockstep ones.
+
+mod common;
+
+/// The short tripod course of tests/walking.rs (0.3 m, friction 0.8).
+const COURSE: &str =
+    "name = \"bus-short-flat-tripod\"\ngoal_x_m = 0.3\ntime_limit_s = 40\nfriction = 0.8\n";
+
+#[test]
+fn through_the_bus_master_at_one_millisecond_the_tactile_tripod_walks_as_direct() {
+    let latency = ["--latency-timer-ms", "1"];
+    let (direct, _) = common::run_trial(COURSE, "tripod", &latency);
+    let (bus, _) = common::run_trial(COURSE, "tripod", &["--via-bus", latency[0], latency[1]]);
+    let tilt = |r: &serde_json::Value| r["max_tilt_deg"].as_f64().unwrap();
+    println!(
+        "direct: {} legs, {:.2} deg, {:.2} of stall, {:.2} cm/s; via bus: {} legs, {:.2} deg, \
+         {:.2} of stall, {:.2} cm/s",
+        direct["min_support_legs"],
+        tilt(&direct),
+        direct["peak_femur_torque_frac"].as_f64().unwrap(),
+        direct["speed_m_per_s"].as_f64().unwrap() * 100.0,
+        bus["min_support_legs"],
+        tilt(&bus),
+        bus["peak_femur_torque_frac"].as_f64().unwrap(),
+        bus["speed_m_per_s"].as_f64().unwrap() * 100.0,
+    );
+    assert_eq!(direct["success"], true, "{direct}");
+    assert_eq!(bus["success"], true, "{bus}");
+    assert!(bus["min_support_legs"].as_u64().unwrap() >= 3, "{bus}");
+    assert!(
+        bus["peak_femur_torque_frac"].as_f64().unwrap() <= 0.5,
+        "{bus}"
+    );
+    assert!(tilt(&bus) <= tilt(&direct) + 3.0, "{bus} against {direct}");
+    assert_eq!(bus["body_contact_s"].as_f64().unwrap(), 0.0, "{bus}");
+}
