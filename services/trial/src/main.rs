@@ -601,3 +601,36 @@ fn table(
     bar.finish_and_clear();
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_args(extra: &[&str]) -> RunArgs {
+        let mut argv = vec!["hexapod-trial", "run", "--scenario", "flat"];
+        argv.extend_from_slice(extra);
+        match Args::parse_from(argv).command {
+            Cmd::Run(args) => args,
+            other => panic!("not a run: {other:?}"),
+        }
+    }
+
+    fn gait_args(extra: &[&str]) -> Vec<String> {
+        let plan = plan(&run_args(extra), Path::new("/tmp/link")).unwrap();
+        plan.service("gait").unwrap().args.clone()
+    }
+
+    #[test]
+    fn only_a_lockstep_trial_has_the_gait_wait_for_its_peers() {
+        // Lockstep: simulated time waits for the gait, so the gait may wait
+        // for the detector and the leveller however busy the machine.
+        assert!(gait_args(&[]).iter().any(|a| a == "--lockstep"));
+        assert!(
+            gait_args(&["--reads-per-tick", "18"])
+                .iter()
+                .any(|a| a == "--lockstep")
+        );
+        // Through the bus the servos keep real time: the tick's budget rules.
+        assert!(!gait_args(&["--via-bus"]).iter().any(|a| a == "--lockstep"));
+    }
+}
