@@ -21,16 +21,16 @@ fn through_the_bus_master_at_one_millisecond_the_tactile_tripod_walks_as_direct(
     let latency = ["--latency-timer-ms", "1"];
     let (direct, _) = common::run_trial(COURSE, "tripod", &latency);
     let (bus, _) = common::run_trial(COURSE, "tripod", &["--via-bus", latency[0], latency[1]]);
-    let tilt = |r: &serde_json::Value| r["max_tilt_deg"].as_f64().unwrap();
+    let tilt_deg = |r: &serde_json::Value| r["max_tilt_deg"].as_f64().unwrap();
     println!(
         "direct: {} legs, {:.2} deg, {:.2} of stall, {:.2} cm/s; via bus: {} legs, {:.2} deg, \
          {:.2} of stall, {:.2} cm/s",
         direct["min_support_legs"],
-        tilt(&direct),
+        tilt_deg(&direct),
         direct["peak_femur_torque_frac"].as_f64().unwrap(),
         direct["speed_m_per_s"].as_f64().unwrap() * 100.0,
         bus["min_support_legs"],
-        tilt(&bus),
+        tilt_deg(&bus),
         bus["peak_femur_torque_frac"].as_f64().unwrap(),
         bus["speed_m_per_s"].as_f64().unwrap() * 100.0,
     );
@@ -41,6 +41,9 @@ fn through_the_bus_master_at_one_millisecond_the_tactile_tripod_walks_as_direct(
         bus["peak_femur_torque_frac"].as_f64().unwrap() <= 0.5,
         "{bus}"
     );
-    assert!(tilt(&bus) <= tilt(&direct) + 3.0, "{bus} against {direct}");
+    assert!(
+        tilt_deg(&bus) <= tilt_deg(&direct) + 3.0,
+        "{bus} against {direct}"
+    );
     assert_eq!(bus["body_contact_s"].as_f64().unwrap(), 0.0, "{bus}");
 }

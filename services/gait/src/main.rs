@@ -44,7 +44,9 @@ struct Args {
     /// each state and the leveller's answer to each request as long as they
     /// take (up to `LOCKSTEP_PEER_WAIT`), as on a machine with nothing
     /// else to run, so that a trial's outcome does not depend on how busy
-    /// the machine is. In real time the waits end with the tick's budget.
+    /// the machine is. Without it the waits are real time's, 20 ms for the
+    /// detector and 50 ms for the leveller. `hexapod-trial` sets it for
+    /// its lockstep trials; never on a real bus.
     #[arg(long)]
     lockstep: bool,
 }
@@ -54,9 +56,59 @@ const CONTACT_WAIT: Duration = Duration::from_millis(20);
 /// Longest wait for the leveller's answer to a request.
 const LEVEL_WAIT: Duration = Duration::from_millis(50);
 /// Longest wait for either answer in lockstep (`--lockstep`). The peers
-/// answer in a millisecond or two; a peer that died and restarts costs a
-/// second a tick of wall time (simulated time waits) until it is back.
+/// answer in a millisecond or two. A peer that misses it once is waited
+/// for only as in real time until it answers again (`PeerWait`), so a dead
+/// or hung peer costs one second, not one a tick (which the trial's stall
+/// check, 30 s without progress, would never see).
 const LOCKSTEP_PEER_WAIT: Duration = Duration::from_secs(1);
+
+/// How long to wait for one peer's answers: its real-time wait, or in
+/// lockstep the long one while the peer keeps answering.
+struct PeerWait {
+    name: &'static str,
+    real_time: Duration,
+    lockstep: bool,
+    answering: bool,
+}
+
+impl PeerWait {
+    fn new(name: &'static str, real_time: Duration, lockstep: bool) -> Self {
+        Self {
+            name,
+            real_time,
+            lockstep,
+            answering: true,
+        }
+    }
+
+    fn deadline(&self) -> Instant {
+        let wait = if self.lockstep && self.answering {
+            LOCKSTEP_PEER_WAIT
+        } else {
+            self.real_time
+        };
+        Instant::now() + wait
+    }
+
+    /// Whether the peer answered in time.
+    fn answered(&mut self, answered: bool, tick: u64) {
+        if self.lockstep && answered != self.answering {
+            if answered {
+                eprintln!(
+                    "hexapod-gait: the {} answers again at tick {tick}",
+                    self.name
+                );
+            } else {
+                eprintln!(
+                    "hexapod-gait: no answer from the {} in {} s at tick {tick}: waiting for it as in real time until it answers",
+                    self.name,
+                    LOCKSTEP_PEER_WAIT.as_secs_f64()
+                );
+            }
+        }
+        self.answering = answered;
+    }
+}
 
 fn main() -> ExitCode {
     main_of("hexapod-gait", || run(&Args::parse()))
@@ -98,11 +150,8 @@ fn run(args: &Args) -> Result<(), BoxError> {
         p
     };
     let mut planner = new_planner(robot);
-    let (contact_wait, level_wait) = if args.lockstep {
-        (LOCKSTEP_PEER_WAIT, LOCKSTEP_PEER_WAIT)
-    } else {
-        (CONTACT_WAIT, LEVEL_WAIT)
-    };
+    let mut contact_wait = PeerWait::new("contact detector", CONTACT_WAIT, args.lockstep);
+    let mut level_wait = PeerWait::new("leveller", LEVEL_WAIT, args.lockstep);
     let mut last_walk_mode = None;
     let mut calibration: Option<ContactCalibration> = None;
     let mut target: Option<BodyTarget> = None;
@@ -126,7 +175,9 @@ fn run(args: &Args) -> Result<(), BoxError> {
             calibration = None;
         }
         let contact = if planner::senses(config.kind) {
-            contacts.wait_for(Instant::now() + contact_wait, |c| c.tick == state.tick)?
+            let contact = contacts.wait_for(contact_wait.deadline(), |c| c.tick == state.tick)?;
+            contact_wait.answered(contact.is_some(), state.tick);
+            contact
         } else {
             None
         };
@@ -173,9 +224,10 @@ fn run(args: &Args) -> Result<(), BoxError> {
             requests.send(request)?;
             // Give the leveller a moment: an answer within the tick starts
             // the body shift at once (paced gaits), else it is there next tick.
-            let answer = targets.wait_for(Instant::now() + level_wait, |t| {
+            let answer = targets.wait_for(level_wait.deadline(), |t| {
                 t.request_id == request.request_id
             })?;
+            level_wait.answered(answer.is_some(), state.tick);
             if let Some(a) = &answer
                 && let Some(now) = planner.level_answered(state.tick, contact.as_ref(), a)
             {
