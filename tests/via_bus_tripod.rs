@@ -12,9 +12,7 @@
 
 mod common;
 
-/// The short tripod course of tests/walking.rs (0.3 m, friction 0.8).
-const COURSE: &str =
-    "name = \"bus-short-flat-tripod\"\ngoal_x_m = 0.3\ntime_limit_s = 40\nfriction = 0.8\n";
+use common::SHORT_FLAT_TRIPOD_COURSE as COURSE;
 
 #[test]
 fn through_the_bus_master_at_one_millisecond_the_tactile_tripod_walks_as_direct() {

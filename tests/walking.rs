@@ -76,7 +76,7 @@ fn tactile_tripod_walks_at_eighteen_reads_a_tick() {
     // physics, before that bound, the front foot let go for part of a tick;
     // README, "Faster gaits", "The tripod on two feet for a moment").
     let report = trial_with(
-        "name = \"short-flat-tripod\"\ngoal_x_m = 0.3\ntime_limit_s = 40\nfriction = 0.8\n",
+        common::SHORT_FLAT_TRIPOD_COURSE,
         "tripod",
         &["--reads-per-tick", "18"],
     );

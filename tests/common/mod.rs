@@ -8,6 +8,12 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
+/// The short tripod course (0.3 m of flat ground at friction 0.8) that the
+/// tactile tripod walks directly (tests/walking.rs) and through the bus
+/// master (tests/via_bus_tripod.rs).
+pub const SHORT_FLAT_TRIPOD_COURSE: &str =
+    "name = \"short-flat-tripod\"\ngoal_x_m = 0.3\ntime_limit_s = 40\nfriction = 0.8\n";
+
 /// The directory of the binaries built with this test (target/<profile>);
 /// the one the trial and the benchmarks use too.
 pub fn bin_dir() -> PathBuf {
