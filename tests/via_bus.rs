@@ -57,5 +57,8 @@ fn through_the_bus_master_the_adaptive_gait_walks_as_well_as_direct() {
         );
         assert!(torque <= 0.4, "{latency_timer_ms} ms: {bus}");
         assert_eq!(bus["body_contact_s"].as_f64().unwrap(), 0.0, "{bus}");
+        // The simulator publishes every tick's truth from tick 0 on, in real
+        // time as in lockstep: a tick the judge never saw is a lost sample.
+        assert_eq!(bus["missed_ticks"], 0, "{bus}");
     }
 }

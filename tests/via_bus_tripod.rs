@@ -44,4 +44,7 @@ fn through_the_bus_master_at_one_millisecond_the_tactile_tripod_walks_as_direct(
         "{bus} against {direct}"
     );
     assert_eq!(bus["body_contact_s"].as_f64().unwrap(), 0.0, "{bus}");
+    // The simulator publishes every tick's truth from tick 0 on, in real
+    // time as in lockstep: a tick the judge never saw is a lost sample.
+    assert_eq!(bus["missed_ticks"], 0, "{bus}");
 }

@@ -7,7 +7,7 @@
 use crate::server::sim_truth;
 use crate::servo_chain::{self, Faults};
 use crate::servo_registers;
-use crate::world::{TickInProgress, World};
+use crate::world::{TickInProgress, TickTruth, World};
 use hexapod_dynamixel::bus_timing::BusTiming;
 use hexapod_ipc::node::Ipc;
 use hexapod_ipc::topics::SIM_TRUTH;
@@ -65,6 +65,12 @@ pub fn serve_pty(
     eprintln!("hexapod-sim: virtual AX-12A chain on {}", link.display());
     let truths = ipc.output(&SIM_TRUTH).map_err(|e| e.to_string())?;
     let mut tick = 0u64;
+    // Tick 0 is the world as it starts, as in lockstep: a judge counts the
+    // ticks from 0 and took a missing tick 0 for a lost sample (every
+    // via-bus trial reported `missed_ticks` 1).
+    truths
+        .send(sim_truth(world, tick, &TickTruth::default()))
+        .map_err(|e| e.to_string())?;
     // A real servo's present position changes continuously: the physics
     // runs step by step on the wall clock and the registers follow every
     // step, so a read sees the servo as it was at most one step ago.
