@@ -6,7 +6,9 @@ use hexapod_dynamixel::bus_timing::BusTiming;
 use hexapod_dynamixel::control_table::{self as reg, AX12A_MODEL_NUMBER};
 use hexapod_dynamixel::protocol::{BROADCAST_ID, Instruction, StatusError};
 use hexapod_dynamixel::torque_limit;
-use hexapod_ipc::messages::{JointCommand, NEVER, ServoReading, ServoSource, ServoState};
+use hexapod_ipc::messages::{
+    JointCommand, NEVER, ServoClock, ServoReading, ServoSource, ServoState,
+};
 use hexapod_ipc::wire::Flag;
 use hexapod_model::TICK_S;
 use hexapod_model::ax12;
@@ -624,6 +626,7 @@ impl BusMaster {
             time_s: tick_started,
             command_tick: self.command_tick,
             source: ServoSource::BusMaster.into(),
+            clock: ServoClock::RealTime.into(),
             reads_this_tick: report.reads as u8,
             servos,
         };
@@ -641,6 +644,7 @@ impl BusMaster {
             time_s: 0.0,
             command_tick: NEVER,
             source: ServoSource::BusMaster.into(),
+            clock: ServoClock::RealTime.into(),
             reads_this_tick: servos.iter().filter(|s| s.fresh.get()).count() as u8,
             servos,
         }

@@ -554,6 +554,7 @@ mod tests {
             time_s: tick as f64 * hexapod_model::TICK_S,
             command_tick: tick.saturating_sub(1),
             source: ServoSource::Simulator.into(),
+            clock: hexapod_ipc::messages::ServoClock::Lockstep.into(),
             reads_this_tick: 2,
             servos,
         }

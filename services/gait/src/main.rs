@@ -2,6 +2,7 @@
 //! the 18 goals and the next read list, its gait state, and levelling
 //! requests after each landing.
 
+mod peer_wait;
 mod planner;
 
 use clap::Parser;
@@ -14,10 +15,11 @@ use hexapod_ipc::topics::{
 };
 use hexapod_ipc::wire::WireEnum;
 use hexapod_model::robot::RobotModel;
+use peer_wait::{LOCKSTEP_PEER_WAIT, PeerChange, PeerWait};
 use planner::{GaitConfig, Planner, PlannerEvent};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Plans the gait: the pentapod LF-RR-LM-RF-LR-RM, the ripple or the tripod.
 #[derive(Debug, Parser)]
@@ -39,74 +41,24 @@ struct Args {
     /// against the yaw the stance feet show).
     #[arg(long)]
     heading_hold: bool,
-    /// The servo side is a lockstep simulator, whose time stands still
-    /// while this process waits: wait for the contact detector's answer to
-    /// each state and the leveller's answer to each request as long as they
-    /// take (up to `LOCKSTEP_PEER_WAIT`), as on a machine with nothing
-    /// else to run, so that a trial's outcome does not depend on how busy
-    /// the machine is. Without it the waits are real time's, 20 ms for the
-    /// detector and 50 ms for the leveller. `hexapod-trial` sets it for
-    /// its lockstep trials; never on a real bus.
-    #[arg(long)]
-    lockstep: bool,
 }
 
 /// Longest wait for the contact detector's answer to a state.
 const CONTACT_WAIT: Duration = Duration::from_millis(20);
 /// Longest wait for the leveller's answer to a request.
 const LEVEL_WAIT: Duration = Duration::from_millis(50);
-/// Longest wait for either answer in lockstep (`--lockstep`). The peers
-/// answer in a millisecond or two. A peer that misses it once is waited
-/// for only as in real time until it answers again (`PeerWait`), so a dead
-/// or hung peer costs one second, not one a tick (which the trial's stall
-/// check, 30 s without progress, would never see).
-const LOCKSTEP_PEER_WAIT: Duration = Duration::from_secs(1);
 
-/// How long to wait for one peer's answers: its real-time wait, or in
-/// lockstep the long one while the peer keeps answering.
-struct PeerWait {
-    name: &'static str,
-    real_time: Duration,
-    lockstep: bool,
-    answering: bool,
-}
-
-impl PeerWait {
-    fn new(name: &'static str, real_time: Duration, lockstep: bool) -> Self {
-        Self {
-            name,
-            real_time,
-            lockstep,
-            answering: true,
+/// Logs a peer going silent in lockstep, or answering again.
+fn log_peer(name: &str, change: Option<PeerChange>, tick: u64) {
+    match change {
+        Some(PeerChange::Silent) => eprintln!(
+            "hexapod-gait: no answer from the {name} in {} s at tick {tick}: waiting for it as in real time until it answers",
+            LOCKSTEP_PEER_WAIT.as_secs_f64()
+        ),
+        Some(PeerChange::AnswersAgain) => {
+            eprintln!("hexapod-gait: the {name} answers again at tick {tick}")
         }
-    }
-
-    fn deadline(&self) -> Instant {
-        let wait = if self.lockstep && self.answering {
-            LOCKSTEP_PEER_WAIT
-        } else {
-            self.real_time
-        };
-        Instant::now() + wait
-    }
-
-    /// Whether the peer answered in time.
-    fn answered(&mut self, answered: bool, tick: u64) {
-        if self.lockstep && answered != self.answering {
-            if answered {
-                eprintln!(
-                    "hexapod-gait: the {} answers again at tick {tick}",
-                    self.name
-                );
-            } else {
-                eprintln!(
-                    "hexapod-gait: no answer from the {} in {} s at tick {tick}: waiting for it as in real time until it answers",
-                    self.name,
-                    LOCKSTEP_PEER_WAIT.as_secs_f64()
-                );
-            }
-        }
-        self.answering = answered;
+        None => {}
     }
 }
 
@@ -150,8 +102,8 @@ fn run(args: &Args) -> Result<(), BoxError> {
         p
     };
     let mut planner = new_planner(robot);
-    let mut contact_wait = PeerWait::new("contact detector", CONTACT_WAIT, args.lockstep);
-    let mut level_wait = PeerWait::new("leveller", LEVEL_WAIT, args.lockstep);
+    let mut contact_wait = PeerWait::new(CONTACT_WAIT);
+    let mut level_wait = PeerWait::new(LEVEL_WAIT);
     let mut last_walk_mode = None;
     let mut calibration: Option<ContactCalibration> = None;
     let mut target: Option<BodyTarget> = None;
@@ -164,6 +116,8 @@ fn run(args: &Args) -> Result<(), BoxError> {
     );
     TickLoop::new(&ipc, Process::Gait)?.run(&states, |arrival| {
         let state = arrival.sample;
+        // The servo side's clock decides how long the peers are waited for.
+        let clock = state.clock.get().ok();
         if let Some(last) = arrival.restarted_after {
             // The servo side restarted (a new simulator or bus master): its
             // robot is not where this planner left it. Start over from it.
@@ -175,8 +129,12 @@ fn run(args: &Args) -> Result<(), BoxError> {
             calibration = None;
         }
         let contact = if planner::senses(config.kind) {
-            let contact = contacts.wait_for(contact_wait.deadline(), |c| c.tick == state.tick)?;
-            contact_wait.answered(contact.is_some(), state.tick);
+            let contact = contacts.wait_for(contact_wait.deadline(clock), |c| c.tick == state.tick)?;
+            log_peer(
+                "contact detector",
+                contact_wait.answered(contact.is_some(), clock),
+                state.tick,
+            );
             contact
         } else {
             None
@@ -224,10 +182,14 @@ fn run(args: &Args) -> Result<(), BoxError> {
             requests.send(request)?;
             // Give the leveller a moment: an answer within the tick starts
             // the body shift at once (paced gaits), else it is there next tick.
-            let answer = targets.wait_for(level_wait.deadline(), |t| {
+            let answer = targets.wait_for(level_wait.deadline(clock), |t| {
                 t.request_id == request.request_id
             })?;
-            level_wait.answered(answer.is_some(), state.tick);
+            log_peer(
+                "leveller",
+                level_wait.answered(answer.is_some(), clock),
+                state.tick,
+            );
             if let Some(a) = &answer
                 && let Some(now) = planner.level_answered(state.tick, contact.as_ref(), a)
             {

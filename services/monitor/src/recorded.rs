@@ -86,6 +86,7 @@ pub struct ServoStateRec {
     pub time_s: f64,
     pub command_tick: u64,
     pub source: String,
+    pub clock: String,
     pub reads_this_tick: u8,
     pub servos: Vec<ServoReadingRec>,
 }
@@ -97,6 +98,7 @@ impl From<&ServoState> for ServoStateRec {
             time_s,
             command_tick,
             source,
+            clock,
             reads_this_tick,
             servos,
         } = s;
@@ -105,6 +107,7 @@ impl From<&ServoState> for ServoStateRec {
             time_s: *time_s,
             command_tick: *command_tick,
             source: label(*source),
+            clock: label(*clock),
             reads_this_tick: *reads_this_tick,
             servos: servos.iter().map(ServoReadingRec::from).collect(),
         }

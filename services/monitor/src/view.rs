@@ -296,7 +296,7 @@ impl Screen {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hexapod_ipc::messages::ServoSource;
+    use hexapod_ipc::messages::{ServoClock, ServoSource};
     use hexapod_model::legs::NUM_JOINTS;
 
     fn state(voltage_dv: u8, temperature_c: u8) -> ServoState {
@@ -312,6 +312,7 @@ mod tests {
             time_s: 0.1,
             command_tick: 2,
             source: ServoSource::BusMaster.into(),
+            clock: ServoClock::RealTime.into(),
             reads_this_tick: 2,
             servos,
         }

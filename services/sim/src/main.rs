@@ -1,12 +1,13 @@
 //! `hexapod-sim`: the physics simulator process.
 
 use clap::{Parser, ValueEnum};
+use hexapod_ipc::messages::ServoClock;
 use hexapod_ipc::node::Ipc;
 use hexapod_ipc::service::{BoxError, main_of};
 use hexapod_ipc::topics::ServiceNames;
 use hexapod_model::robot::RobotModel;
 use hexapod_model::scenario::Scenario;
-use hexapod_sim::server::{self, Clock, ServerOptions, Stopped};
+use hexapod_sim::server::{self, ServerOptions, Stopped};
 use hexapod_sim::stand;
 use hexapod_sim::world::{PhysicsSettings, World};
 use std::path::PathBuf;
@@ -287,8 +288,8 @@ fn run(args: &Args) -> Result<(), BoxError> {
     }
     let options = ServerOptions {
         clock: match args.clock {
-            ClockArg::Realtime => Clock::RealTime,
-            ClockArg::Lockstep => Clock::Lockstep,
+            ClockArg::Realtime => ServoClock::RealTime,
+            ClockArg::Lockstep => ServoClock::Lockstep,
         },
         reads_per_tick,
         bus_timing,

@@ -6,7 +6,7 @@
 //! cost apart (`read_moments_s`).
 
 use hexapod_dynamixel::bus_timing::{BusTiming, READ_REQUEST_BYTES};
-use hexapod_ipc::messages::{ServoReading, ServoSource, ServoState};
+use hexapod_ipc::messages::{ServoClock, ServoReading, ServoSource, ServoState};
 use hexapod_model::legs::NUM_JOINTS;
 
 /// Reads a tick of a bus with this timing: as many as fit after the goals'
@@ -45,14 +45,17 @@ pub struct Readout {
     readings: [ServoReading; NUM_JOINTS],
     reads_per_tick: usize,
     reads_this_tick: usize,
+    /// The simulator's clock, told to the controllers in every state.
+    clock: ServoClock,
 }
 
 impl Readout {
-    pub fn new(reads_per_tick: usize) -> Self {
+    pub fn new(reads_per_tick: usize, clock: ServoClock) -> Self {
         Self {
             readings: [ServoReading::unread(); NUM_JOINTS],
             reads_per_tick,
             reads_this_tick: 0,
+            clock,
         }
     }
 
@@ -128,6 +131,7 @@ impl Readout {
             time_s,
             command_tick,
             source: ServoSource::Simulator.into(),
+            clock: self.clock.into(),
             reads_this_tick: self.reads_this_tick as u8,
             servos,
         }
@@ -163,7 +167,7 @@ mod tests {
 
     #[test]
     fn only_the_first_listed_servos_are_read() {
-        let mut readout = Readout::new(2);
+        let mut readout = Readout::new(2, ServoClock::Lockstep);
         readout.read_all(0, |j| sample(500 + j as u16, 0));
         readout.begin_tick();
         // 4 repeated, 30 invalid, then 9 and 12: only 4 and 9 fit the budget.
@@ -174,6 +178,11 @@ mod tests {
         }
         let state = readout.state(1, 0.033, 0, &[512; NUM_JOINTS], &[true; NUM_JOINTS]);
         assert_eq!(state.reads_this_tick, 2);
+        assert_eq!(
+            state.clock,
+            ServoClock::Lockstep,
+            "the controllers may wait"
+        );
         let fresh: Vec<usize> = (0..NUM_JOINTS)
             .filter(|&j| state.servos[j].fresh.get())
             .collect();
@@ -193,9 +202,10 @@ mod tests {
 
     #[test]
     fn never_read_servos_say_so() {
-        let readout = Readout::new(2);
+        let readout = Readout::new(2, ServoClock::RealTime);
         let state = readout.state(5, 0.0, NEVER, &[512; NUM_JOINTS], &[true; NUM_JOINTS]);
         assert_eq!(state.servos[0].age_ticks(5), None);
+        assert_eq!(state.clock, ServoClock::RealTime);
     }
 
     #[test]

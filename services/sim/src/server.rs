@@ -18,7 +18,7 @@ use hexapod_dynamixel::command_pipeline::CommandPipeline;
 use hexapod_dynamixel::control_table as reg;
 use hexapod_dynamixel::protocol::Instruction;
 use hexapod_dynamixel::torque_limit;
-use hexapod_ipc::messages::{JointCommand, NEVER, ServoState, SimTruth};
+use hexapod_ipc::messages::{JointCommand, NEVER, ServoClock, ServoState, SimTruth};
 use hexapod_ipc::node::{Input, Ipc, IpcError, Output, StatsReporter, Woken};
 use hexapod_ipc::topics::{JOINT_COMMAND, Process, SERVO_STATE, SIM_TRUTH};
 use hexapod_model::legs::NUM_JOINTS;
@@ -26,15 +26,10 @@ use hexapod_model::{TICK_S, ax12};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Clock {
-    RealTime,
-    Lockstep,
-}
-
 #[derive(Debug, Clone, Copy)]
 pub struct ServerOptions {
-    pub clock: Clock,
+    /// Lockstep or real time; each state says which (`ServoState::clock`).
+    pub clock: ServoClock,
     pub reads_per_tick: usize,
     /// The bus whose read timing the direct simulator imitates: reads
     /// sample the servos where this bus would, after the goal write.
@@ -161,7 +156,7 @@ impl<'w> ServoSide<'w> {
             // write to that servo).
             torque_limit_units: [robot.servo.torque_limit_units; NUM_JOINTS],
             bus_timing,
-            readout: Readout::new(reads_per_tick),
+            readout: Readout::new(reads_per_tick, options.clock),
             states: ipc.output(&SERVO_STATE)?,
             truths: ipc.output(&SIM_TRUTH)?,
             commands: ipc.input(&JOINT_COMMAND)?,
@@ -337,8 +332,8 @@ pub fn serve(
 ) -> Result<(Stopped, ServeSummary), IpcError> {
     let mut side = ServoSide::open(world, ipc, &options)?;
     let stopped = match options.clock {
-        Clock::Lockstep => serve_lockstep(&mut side, &options, shutdown)?,
-        Clock::RealTime => serve_realtime(&mut side, &options, shutdown)?,
+        ServoClock::Lockstep => serve_lockstep(&mut side, &options, shutdown)?,
+        ServoClock::RealTime => serve_realtime(&mut side, &options, shutdown)?,
     };
     eprintln!("hexapod-sim: {}", side.pipeline.summary());
     Ok((stopped, side.summary))

@@ -657,6 +657,7 @@ mod tests {
             time_s: tick as f64 * TICK_S,
             command_tick: tick.saturating_sub(2),
             source: hexapod_ipc::messages::ServoSource::Simulator.into(),
+            clock: hexapod_ipc::messages::ServoClock::Lockstep.into(),
             reads_this_tick: 2,
             servos: [reading; NUM_JOINTS],
         }

@@ -264,9 +264,6 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
                 ("clock", "lockstep"),
             ],
         )?;
-        // Lockstep: the gait waits for its peers' answers however busy the
-        // machine (see `hexapod-gait --lockstep`).
-        plan.add_args("gait", &["--lockstep"])?;
         // The direct simulator reads as the bus would at this latency: as
         // many servos a tick as the bus timing fits (or fewer, if asked),
         // at the bus's moments.
@@ -615,22 +612,26 @@ mod tests {
         }
     }
 
-    fn gait_args(extra: &[&str]) -> Vec<String> {
+    /// Every argument of every process of the trial's plan.
+    fn all_args(extra: &[&str]) -> Vec<String> {
         let plan = plan(&run_args(extra), Path::new("/tmp/link")).unwrap();
-        plan.service("gait").unwrap().args.clone()
+        plan.services.iter().flat_map(|s| s.args.clone()).collect()
     }
 
     #[test]
-    fn only_a_lockstep_trial_has_the_gait_wait_for_its_peers() {
-        // Lockstep: simulated time waits for the gait, so the gait may wait
-        // for the detector and the leveller however busy the machine.
-        assert!(gait_args(&[]).iter().any(|a| a == "--lockstep"));
-        assert!(
-            gait_args(&["--reads-per-tick", "18"])
-                .iter()
-                .any(|a| a == "--lockstep")
-        );
+    fn only_a_direct_trial_runs_the_simulator_in_lockstep() {
+        // Lockstep: simulated time waits for the gait, and its states say
+        // so (`ServoState::clock`), so the gait waits for the detector and
+        // the leveller however busy the machine.
+        for extra in [&[][..], &["--reads-per-tick", "18"]] {
+            let args = all_args(extra);
+            assert!(
+                args.windows(2).any(|w| w == ["--clock", "lockstep"]),
+                "{args:?}"
+            );
+        }
         // Through the bus the servos keep real time: the tick's budget rules.
-        assert!(!gait_args(&["--via-bus"]).iter().any(|a| a == "--lockstep"));
+        let args = all_args(&["--via-bus"]);
+        assert!(!args.iter().any(|a| a == "lockstep"), "{args:?}");
     }
 }

@@ -30,6 +30,14 @@ wire_enum! {
 }
 
 wire_enum! {
+    /// The servo side's clock. In lockstep (a simulator only) its time
+    /// stands still until the tick's command arrives, so the controllers
+    /// may wait for each other as long as they take; in real time (a real
+    /// bus, or a simulator on the wall clock) a late answer misses its tick.
+    pub enum ServoClock { RealTime = 0 => "real time", Lockstep = 1 => "lockstep" }
+}
+
+wire_enum! {
     /// Phase of a leg in the gait cycle.
     pub enum LegPhase {
         Stance = 0 => "stance",
@@ -198,6 +206,9 @@ pub struct ServoState {
     /// Tick of the command whose goals are in force, or [`NEVER`].
     pub command_tick: u64,
     pub source: Code<ServoSource>,
+    /// Whether the servo side waits for the controllers (only a lockstep
+    /// simulator says so; a bus master never does).
+    pub clock: Code<ServoClock>,
     /// Servos refreshed in this tick.
     pub reads_this_tick: u8,
     pub servos: [ServoReading; NUM_JOINTS],

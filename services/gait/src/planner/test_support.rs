@@ -1,8 +1,8 @@
 //! Hand-made inputs for the planner's unit tests.
 
 use hexapod_ipc::messages::{
-    BodyTarget, ContactCalibration, ContactState, LegContact, LevelRequest, NEVER, ServoReading,
-    ServoSource, ServoState,
+    BodyTarget, ContactCalibration, ContactState, LegContact, LevelRequest, NEVER, ServoClock,
+    ServoReading, ServoSource, ServoState,
 };
 use hexapod_ipc::wire::Flag;
 use hexapod_model::TICK_S;
@@ -25,6 +25,7 @@ pub fn state_with(tick: u64, angles: &[f64; NUM_JOINTS]) -> ServoState {
         time_s: tick as f64 * TICK_S,
         command_tick: NEVER,
         source: ServoSource::Simulator.into(),
+        clock: ServoClock::Lockstep.into(),
         reads_this_tick: 18,
         servos,
     }
