@@ -4,6 +4,7 @@
 
 mod peer_wait;
 mod planner;
+mod walk_inbox;
 
 use clap::Parser;
 use hexapod_ipc::messages::{BodyTarget, ContactCalibration, GaitKind, GaitMode, JointCommand};
@@ -20,6 +21,7 @@ use planner::{GaitConfig, Planner, PlannerEvent};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
+use walk_inbox::WalkInbox;
 
 /// Plans the gait: the pentapod LF-RR-LM-RF-LR-RM, the ripple or the tripod.
 #[derive(Debug, Parser)]
@@ -47,6 +49,30 @@ struct Args {
 const CONTACT_WAIT: Duration = Duration::from_millis(20);
 /// Longest wait for the leveller's answer to a request.
 const LEVEL_WAIT: Duration = Duration::from_millis(50);
+
+/// Takes every walk command that has arrived into the inbox (one that
+/// makes no sense is logged and ignored); how many arrived.
+fn receive_walk_commands(
+    commands: &hexapod_ipc::node::Input<hexapod_ipc::messages::WalkCommand>,
+    inbox: &mut WalkInbox,
+) -> Result<usize, BoxError> {
+    let mut received = 0;
+    while let Some(command) = commands.next()? {
+        received += 1;
+        match command.checked() {
+            Ok(c) => {
+                if let Some(dropped) = inbox.receive(c) {
+                    eprintln!(
+                        "hexapod-gait: walk command {} dropped: too many held for later ticks",
+                        dropped.seq
+                    );
+                }
+            }
+            Err(e) => eprintln!("hexapod-gait: ignored: {e}"),
+        }
+    }
+    Ok(received)
+}
 
 /// Logs a peer going silent in lockstep, or answering again.
 fn log_peer(name: &str, change: Option<PeerChange>, tick: u64) {
@@ -104,6 +130,9 @@ fn run(args: &Args) -> Result<(), BoxError> {
     let mut planner = new_planner(robot);
     let mut contact_wait = PeerWait::new(CONTACT_WAIT);
     let mut level_wait = PeerWait::new(LEVEL_WAIT);
+    // In real time an operator's late command is simply late.
+    let mut operator_wait = PeerWait::new(Duration::ZERO);
+    let mut walk_inbox = WalkInbox::default();
     let mut last_walk_mode = None;
     let mut calibration: Option<ContactCalibration> = None;
     let mut target: Option<BodyTarget> = None;
@@ -127,6 +156,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
             );
             planner = new_planner(planner.robot().clone());
             calibration = None;
+            walk_inbox.restart();
         }
         let contact = if planner::senses(config.kind) {
             let contact = contacts.wait_for(contact_wait.deadline(clock), |c| c.tick == state.tick)?;
@@ -151,26 +181,45 @@ fn run(args: &Args) -> Result<(), BoxError> {
         if let Some(t) = targets.latest()? {
             target = Some(t);
         }
-        while let Some(command) = walk_commands.next()? {
-            match command.checked() {
-                Ok(c) => {
-                    // Logged when the mode changes (an operator may send
-                    // a new velocity every half second).
-                    if last_walk_mode != Some(c.mode.raw()) {
-                        eprintln!(
-                            "hexapod-gait: walk command {}: {} vx {:.3} m/s, vy {:.3} m/s, yaw rate {:.3} rad/s",
-                            c.seq,
-                            c.mode.get().map_or("?", |m| m.label()),
-                            c.vx_m_s,
-                            c.vy_m_s,
-                            c.yaw_rate_rad_s
-                        );
-                        last_walk_mode = Some(c.mode.raw());
-                    }
-                    planner.steering.receive(c);
+        // Walk commands: those stamped for this tick or earlier, after
+        // waiting (lockstep only) for one the operator promised for it.
+        let mut received = receive_walk_commands(&walk_commands, &mut walk_inbox)?;
+        if walk_inbox.awaits(state.tick) {
+            let deadline = operator_wait.deadline(clock);
+            while walk_inbox.awaits(state.tick) {
+                let now = std::time::Instant::now();
+                if now >= deadline
+                    || walk_commands.wait(deadline - now)? == hexapod_ipc::node::Woken::Interrupted
+                {
+                    break;
                 }
-                Err(e) => eprintln!("hexapod-gait: ignored: {e}"),
+                received += receive_walk_commands(&walk_commands, &mut walk_inbox)?;
             }
+            if walk_inbox.awaits(state.tick) {
+                log_peer("operator", operator_wait.answered(false, clock), state.tick);
+                // Not waited for again until it promises anew.
+                walk_inbox.forget_promise();
+            }
+        }
+        if received > 0 {
+            // An operator that went silent is waited for again once it sends.
+            log_peer("operator", operator_wait.answered(true, clock), state.tick);
+        }
+        for c in walk_inbox.due(state.tick) {
+            // Logged when the mode changes (an operator may send a new
+            // velocity every half second).
+            if last_walk_mode != Some(c.mode.raw()) {
+                eprintln!(
+                    "hexapod-gait: walk command {}: {} vx {:.3} m/s, vy {:.3} m/s, yaw rate {:.3} rad/s",
+                    c.seq,
+                    c.mode.get().map_or("?", |m| m.label()),
+                    c.vx_m_s,
+                    c.vy_m_s,
+                    c.yaw_rate_rad_s
+                );
+                last_walk_mode = Some(c.mode.raw());
+            }
+            planner.steering.receive(c);
         }
         let mut out = planner.tick(
             &state,

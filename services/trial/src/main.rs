@@ -361,7 +361,7 @@ pub(crate) fn run_one(
     let mut shutdowns = judge::Shutdowns::default();
     // On a course with waypoints an operator steers; elsewhere the robot
     // walks straight ahead on its own and nothing is sent.
-    let mut operator = operator::Operator::for_course(&scenario);
+    let mut operator = operator::Operator::for_course(&scenario, !args.bus.via_bus);
     let walk_commands = ipc
         .output(&topics::WALK_COMMAND)
         .map_err(|e| e.to_string())?;

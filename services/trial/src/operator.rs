@@ -8,6 +8,13 @@
 //! robot walks sideways as well as forward), and turn on the spot first
 //! while the heading is far off. After the last waypoint the aim is a point
 //! beyond the goal line, on the course's final line.
+//!
+//! Beside a lockstep simulator, whose truth carries the servo side's tick
+//! numbers, each command is stamped for the tick after the truth it answers
+//! and promises the next (`WalkCommand::at_tick`, `next_at_tick`): the gait
+//! waits for it there, so the trial does not depend on how busy the
+//! machine is. Through the bus the servo side counts its own ticks, and the
+//! commands go unstamped, taken as they arrive.
 
 use hexapod_ipc::messages::{SimTruth, WalkCommand};
 use hexapod_model::kinematics::wrap_angle;
@@ -36,12 +43,15 @@ pub struct Operator {
     next: usize,
     seq: u64,
     last_sent_tick: Option<u64>,
+    /// Stamp the commands with the truth's ticks (lockstep, direct).
+    stamped: bool,
 }
 
 impl Operator {
     /// An operator for a course with waypoints; `None` for a course
-    /// without (the robot walks straight ahead on its own).
-    pub fn for_course(scenario: &Scenario) -> Option<Self> {
+    /// without (the robot walks straight ahead on its own). `stamped`: the
+    /// truth's ticks are the servo side's (a lockstep simulator).
+    pub fn for_course(scenario: &Scenario, stamped: bool) -> Option<Self> {
         if scenario.waypoints.is_empty() {
             return None;
         }
@@ -62,6 +72,7 @@ impl Operator {
             next: 1,
             seq: 0,
             last_sent_tick: None,
+            stamped,
         })
     }
 
@@ -86,7 +97,14 @@ impl Operator {
             .2;
         let (vx, vy, yaw_rate) = self.velocity(position, yaw);
         self.seq += 1;
-        WalkCommand::walk(self.seq, vx as f32, vy as f32, yaw_rate as f32).ok()
+        let command = WalkCommand::walk(self.seq, vx as f32, vy as f32, yaw_rate as f32).ok()?;
+        Some(if self.stamped {
+            // The gait takes it at the next tick, and waits for the next one
+            // at the tick after the next truth it will answer.
+            command.stamped(truth.tick + 1, truth.tick + COMMAND_EVERY_TICKS + 1)
+        } else {
+            command
+        })
     }
 
     /// Body-frame velocity towards the point aimed at, and the turn rate
@@ -118,6 +136,7 @@ impl Operator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hexapod_ipc::messages::NEVER;
 
     fn course() -> Scenario {
         Scenario::resolve("turn").unwrap()
@@ -125,12 +144,12 @@ mod tests {
 
     #[test]
     fn no_operator_on_a_course_without_waypoints() {
-        assert!(Operator::for_course(&Scenario::resolve("flat").unwrap()).is_none());
+        assert!(Operator::for_course(&Scenario::resolve("flat").unwrap(), true).is_none());
     }
 
     #[test]
     fn walks_at_the_first_waypoint_then_turns_on_the_spot_towards_the_second() {
-        let mut op = Operator::for_course(&course()).unwrap();
+        let mut op = Operator::for_course(&course(), false).unwrap();
         // At the start, heading +x: straight ahead, no turn.
         let (vx, vy, w) = op.velocity(Vector2::new(0.0, 0.0), 0.0);
         assert!((vx - SPEED_M_S).abs() < 1e-12 && vy.abs() < 1e-12 && w.abs() < 1e-12);
@@ -152,6 +171,22 @@ mod tests {
         truth.tick = 5;
         assert!(op.steer(&truth).is_none());
         truth.tick = COMMAND_EVERY_TICKS;
-        assert_eq!(op.steer(&truth).unwrap().seq, c.seq + 1);
+        let next = op.steer(&truth).unwrap();
+        assert_eq!(next.seq, c.seq + 1);
+        // Through the bus: unstamped.
+        assert_eq!((next.at_tick, next.next_at_tick), (NEVER, NEVER));
+    }
+
+    #[test]
+    fn beside_a_lockstep_simulator_each_command_is_stamped_and_promises_the_next() {
+        let mut op = Operator::for_course(&course(), true).unwrap();
+        let mut truth = hexapod_ipc::messages::SimTruth::at_rest(0);
+        let first = op.steer(&truth).unwrap();
+        assert_eq!((first.at_tick, first.next_at_tick), (1, 16));
+        truth.tick = 15;
+        let second = op.steer(&truth).unwrap();
+        // Its stamp is the tick the first one promised.
+        assert_eq!((second.at_tick, second.next_at_tick), (16, 31));
+        assert!(second.checked().is_ok());
     }
 }

@@ -391,6 +391,18 @@ pub struct WalkCommand {
     /// Counter-clockwise seen from above, rad/s.
     pub yaw_rate_rad_s: f32,
     pub mode: Code<WalkMode>,
+    /// The servo tick (`ServoState::tick`) from which the gait takes this
+    /// command, or [`NEVER`]: as soon as it arrives (a person's teleop).
+    /// Only a sender whose ticks are the servo side's stamps it: the
+    /// trial's operator beside a lockstep simulator, whose truth carries
+    /// the servo side's tick numbers.
+    pub at_tick: u64,
+    /// The tick the sender's next command will be stamped for, or
+    /// [`NEVER`] (no promise). A lockstep simulator's time stands still
+    /// while the gait waits, so the gait waits for a promised command:
+    /// an operator's commands then take effect at the same tick however
+    /// busy the machine is.
+    pub next_at_tick: u64,
 }
 
 /// A walk command that makes no sense.
@@ -402,6 +414,11 @@ pub enum WalkCommandError {
         value: f32,
     },
     Mode(InvalidCode),
+    /// A promised next tick that is not after the command's own.
+    Promise {
+        at_tick: u64,
+        next_at_tick: u64,
+    },
 }
 
 impl std::fmt::Display for WalkCommandError {
@@ -414,6 +431,18 @@ impl std::fmt::Display for WalkCommandError {
                 )
             }
             WalkCommandError::Mode(e) => write!(f, "walk command: {e}"),
+            WalkCommandError::Promise {
+                at_tick,
+                next_at_tick,
+            } => write!(
+                f,
+                "walk command: its next command is promised for tick {next_at_tick}, which is not after its own tick {}",
+                if *at_tick == NEVER {
+                    "(none: unstamped)".to_string()
+                } else {
+                    at_tick.to_string()
+                }
+            ),
         }
     }
 }
@@ -434,8 +463,20 @@ impl WalkCommand {
             vy_m_s,
             yaw_rate_rad_s,
             mode: WalkMode::Walk.into(),
+            at_tick: NEVER,
+            next_at_tick: NEVER,
         }
         .checked()
+    }
+
+    /// The command stamped for servo tick `at_tick`, with the promise of
+    /// the next one at `next_at_tick` (see the fields).
+    pub fn stamped(self, at_tick: u64, next_at_tick: u64) -> Self {
+        Self {
+            at_tick,
+            next_at_tick,
+            ..self
+        }
     }
 
     /// Stop, sit or stand (velocity zero); `Walk` here is a zero velocity.
@@ -446,6 +487,8 @@ impl WalkCommand {
             vy_m_s: 0.0,
             yaw_rate_rad_s: 0.0,
             mode: mode.into(),
+            at_tick: NEVER,
+            next_at_tick: NEVER,
         }
     }
 
@@ -462,6 +505,15 @@ impl WalkCommand {
             }
         }
         self.mode.get().map_err(WalkCommandError::Mode)?;
+        // An unstamped command is "now", so it can promise nothing.
+        if self.next_at_tick != NEVER
+            && (self.at_tick == NEVER || self.next_at_tick <= self.at_tick)
+        {
+            return Err(WalkCommandError::Promise {
+                at_tick: self.at_tick,
+                next_at_tick: self.next_at_tick,
+            });
+        }
         Ok(self)
     }
 
@@ -623,5 +675,12 @@ mod tests {
         assert_eq!(c.checked().unwrap().mode(), Ok(WalkMode::Sit));
         c.mode = Code::from_raw(200);
         assert!(matches!(c.checked(), Err(WalkCommandError::Mode(_))));
+        let ok = WalkCommand::mode_only(4, WalkMode::Stop);
+        assert_eq!(ok.stamped(16, 31).checked(), Ok(ok.stamped(16, 31)));
+        assert_eq!(ok.stamped(16, NEVER).checked(), Ok(ok.stamped(16, NEVER)));
+        for (at, next) in [(16, 16), (16, 3), (NEVER, 31)] {
+            let e = ok.stamped(at, next).checked().unwrap_err();
+            assert!(e.to_string().contains("promised for tick"), "{e}");
+        }
     }
 }
