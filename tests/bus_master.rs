@@ -4,7 +4,7 @@
 mod common;
 
 use common::{ChildGuard, unique_namespace};
-use hexapod_ipc::messages::{JointCommand, ServoSource, ServoState, SimTruth};
+use hexapod_ipc::messages::{JointCommand, ServoClock, ServoSource, ServoState, SimTruth};
 use hexapod_ipc::node::{Input, Ipc};
 use hexapod_ipc::topics::{JOINT_COMMAND, SERVO_STATE, SIM_TRUTH, ServiceNames};
 use hexapod_model::ax12;
@@ -167,6 +167,8 @@ fn drives_the_simulated_robot_through_faults_and_stops_cleanly() {
     let first = collect(&states, 1)[0];
     assert_eq!(first.tick, 0);
     assert_eq!(first.source, ServoSource::BusMaster);
+    // A bus master always keeps real time: the gait never waits long on it.
+    assert_eq!(first.clock, ServoClock::RealTime);
     assert!(first.servos.iter().all(|s| s.fresh.get()));
     // The simulated robot stands in its stance: the bus reads it back.
     let robot = RobotModel::default();

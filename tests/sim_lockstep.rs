@@ -6,7 +6,7 @@
 mod common;
 
 use common::{ChildGuard, unique_namespace};
-use hexapod_ipc::messages::{JointCommand, ServoState};
+use hexapod_ipc::messages::{JointCommand, ServoClock, ServoState};
 use hexapod_ipc::node::{Input, Ipc};
 use hexapod_ipc::topics::{JOINT_COMMAND, SERVO_STATE, SIM_TRUTH, ServiceNames};
 use hexapod_model::ax12;
@@ -114,6 +114,8 @@ fn lockstep_ticks_reads_and_shutdown() {
     let late = ipc.input(&SERVO_STATE).unwrap();
     let state = wait_state(&late, 30, Duration::from_secs(2));
     assert_eq!(state.tick, 30);
+    // Its states say lockstep, which is what makes the gait wait for its peers.
+    assert_eq!(state.clock, ServoClock::Lockstep);
 
     // NaN goals are refused per servo: the previous goal is kept.
     let mut bad = goals;

@@ -24,6 +24,11 @@ fn the_operator_steers_the_adaptive_gait_round_a_left_turn_over_rough_ground() {
         "{report}"
     );
     assert_eq!(report["body_contact_s"].as_f64().unwrap(), 0.0, "{report}");
-    // The gait logged the operator's first command.
+    // The gait logged the operator's first command, and had every command
+    // the operator promised by its tick (lockstep: the trial repeats).
     assert!(gait_log.contains("walk command"), "{gait_log}");
+    assert!(
+        !gait_log.contains("no answer from the operator"),
+        "{gait_log}"
+    );
 }

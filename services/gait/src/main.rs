@@ -21,7 +21,7 @@ use planner::{GaitConfig, Planner, PlannerEvent};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
-use walk_inbox::WalkInbox;
+use walk_inbox::{Received, WalkInbox};
 
 /// Plans the gait: the pentapod LF-RR-LM-RF-LR-RM, the ripple or the tripod.
 #[derive(Debug, Parser)]
@@ -51,27 +51,35 @@ const CONTACT_WAIT: Duration = Duration::from_millis(20);
 const LEVEL_WAIT: Duration = Duration::from_millis(50);
 
 /// Takes every walk command that has arrived into the inbox (one that
-/// makes no sense is logged and ignored); how many arrived.
+/// makes no sense is logged and ignored); how many it took.
 fn receive_walk_commands(
     commands: &hexapod_ipc::node::Input<hexapod_ipc::messages::WalkCommand>,
     inbox: &mut WalkInbox,
+    now_tick: u64,
 ) -> Result<usize, BoxError> {
-    let mut received = 0;
+    let mut accepted = 0;
     while let Some(command) = commands.next()? {
-        received += 1;
         match command.checked() {
-            Ok(c) => {
-                if let Some(dropped) = inbox.receive(c) {
+            Ok(c) => match inbox.receive(c, now_tick) {
+                Received::Held => accepted += 1,
+                Received::Displaced(dropped) => {
+                    accepted += 1;
                     eprintln!(
                         "hexapod-gait: walk command {} dropped: too many held for later ticks",
                         dropped.seq
                     );
                 }
-            }
+                Received::TooFarAhead => eprintln!(
+                    "hexapod-gait: walk command {} ignored: stamped for tick {}, more than {} ticks after tick {now_tick} (another count of ticks)",
+                    c.seq,
+                    c.at_tick,
+                    walk_inbox::MAX_AHEAD_TICKS
+                ),
+            },
             Err(e) => eprintln!("hexapod-gait: ignored: {e}"),
         }
     }
-    Ok(received)
+    Ok(accepted)
 }
 
 /// Logs a peer going silent in lockstep, or answering again.
@@ -183,17 +191,18 @@ fn run(args: &Args) -> Result<(), BoxError> {
         }
         // Walk commands: those stamped for this tick or earlier, after
         // waiting (lockstep only) for one the operator promised for it.
-        let mut received = receive_walk_commands(&walk_commands, &mut walk_inbox)?;
+        let mut received = receive_walk_commands(&walk_commands, &mut walk_inbox, state.tick)?;
         if walk_inbox.awaits(state.tick) {
             let deadline = operator_wait.deadline(clock);
             while walk_inbox.awaits(state.tick) {
                 let now = std::time::Instant::now();
-                if now >= deadline
-                    || walk_commands.wait(deadline - now)? == hexapod_ipc::node::Woken::Interrupted
-                {
+                if now >= deadline {
                     break;
                 }
-                received += receive_walk_commands(&walk_commands, &mut walk_inbox)?;
+                // A stray signal cuts the wait short: wait on to the
+                // deadline (at most a second; a stop is seen at the tick's end).
+                walk_commands.wait(deadline - now)?;
+                received += receive_walk_commands(&walk_commands, &mut walk_inbox, state.tick)?;
             }
             if walk_inbox.awaits(state.tick) {
                 log_peer("operator", operator_wait.answered(false, clock), state.tick);

@@ -1,5 +1,6 @@
 //! How long the gait waits for a peer's answer (the contact detector's to a
-//! state, the leveller's to a request). In real time a late answer misses
+//! state, the leveller's to a request, the operator's promised walk
+//! command). In real time a late answer misses
 //! its tick, so the waits are short. A lockstep simulator's time stands
 //! still while the gait waits (it says so in every `ServoState::clock`), so
 //! there the gait waits as long as the peer takes, up to
@@ -10,8 +11,9 @@
 use hexapod_ipc::messages::ServoClock;
 use std::time::{Duration, Instant};
 
-/// Longest wait for either answer in lockstep. The peers answer in a
-/// millisecond or two. A peer that misses it once is waited for only as in
+/// Longest wait for a peer in lockstep: the contact detector and the
+/// leveller answer in a millisecond or two, the trial's operator has its
+/// command ready before the tick it promised it for. A peer that misses it once is waited for only as in
 /// real time until it answers again, so a dead or hung peer costs one
 /// second, not one a tick (which the trial's stall check, 30 s without
 /// progress, would never see).

@@ -633,5 +633,15 @@ mod tests {
         // Through the bus the servos keep real time: the tick's budget rules.
         let args = all_args(&["--via-bus"]);
         assert!(!args.iter().any(|a| a == "lockstep"), "{args:?}");
+        // The gait learns the clock from the states, never from a flag.
+        for extra in [&[][..], &["--via-bus"]] {
+            let plan = plan(&run_args(extra), Path::new("/tmp/link")).unwrap();
+            let gait = plan.services.iter().find(|s| s.name == "gait").unwrap();
+            assert!(
+                !gait.args.iter().any(|a| a.contains("lockstep")),
+                "{:?}",
+                gait.args
+            );
+        }
     }
 }
