@@ -66,6 +66,14 @@ pub struct BenchArgs {
     /// otherwise.
     #[arg(long, value_parser = crate::parse_latency_timer_ms)]
     latency_timer_ms: Option<f64>,
+    /// Servos the direct simulator reads per tick in every trial
+    /// (`hexapod-trial run --reads-per-tick`): 18 for the tripod and the
+    /// ripple as they are meant to walk (the 1 ms adapter). Default as
+    /// `run`'s: as many as the latency timer fits. Not in the CSV columns:
+    /// the rows' `rerun` command carries it, and the table gives such rows
+    /// a row of their own. Through the bus the reads are the bus master's.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=18))]
+    reads_per_tick: Option<u8>,
 }
 
 /// One trial of the benchmark.
@@ -114,7 +122,7 @@ fn run_args(job: &Job, args: &BenchArgs) -> RunArgs {
     RunArgs {
         scenario: job.scenario.clone(),
         gait: job.gait,
-        reads_per_tick: None,
+        reads_per_tick: args.reads_per_tick,
         time_limit: None,
         log_dir: None,
         truth_csv: None,
@@ -358,22 +366,28 @@ fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
 }
 
 /// The servo side named by a row's rerun command: "bus L ms" with
-/// `--via-bus`, "direct L ms" for the direct simulator at a latency timer
-/// other than the default (its reads a tick follow from it), else `None`.
+/// `--via-bus`; for the direct simulator "direct L ms" at a latency timer
+/// other than the default and "N reads a tick" where the reads were
+/// given (else they follow from the latency), joined; `None` for the
+/// defaults.
 fn servo_side(rerun: &str) -> Option<String> {
     let words: Vec<&str> = rerun.split_whitespace().collect();
-    let given = words
-        .windows(2)
-        .find(|w| w[0] == "--latency-timer-ms")
-        .map(|w| w[1]);
+    let value_of = |flag: &str| words.windows(2).find(|w| w[0] == flag).map(|w| w[1]);
+    let given = value_of("--latency-timer-ms");
     let latency = given.map_or(crate::DEFAULT_LATENCY_TIMER_MS.to_string(), str::to_string);
     if words.contains(&"--via-bus") {
-        Some(format!("bus {latency} ms"))
-    } else {
+        return Some(format!("bus {latency} ms"));
+    }
+    let parts: Vec<String> = [
         given
             .filter(|ms| ms.parse::<f64>() != Ok(crate::DEFAULT_LATENCY_TIMER_MS))
-            .map(|ms| format!("direct {ms} ms"))
-    }
+            .map(|ms| format!("direct {ms} ms")),
+        value_of("--reads-per-tick").map(|n| format!("{n} reads a tick")),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    (!parts.is_empty()).then(|| parts.join(", "))
 }
 
 /// Rows of CSV text; header lines (any number, as concatenated files
@@ -511,6 +525,18 @@ pub fn run(args: &BenchArgs, shutdown: &AtomicBool) -> Result<(), String> {
     if args.solver_iterations == Some(0) {
         return Err("--solver-iterations must be at least 1".into());
     }
+    if args.via_bus && args.reads_per_tick.is_some() {
+        return Err("--reads-per-tick is the direct simulator's: through the bus the bus master reads what its latency timer fits (give --latency-timer-ms 1 for every servo every tick)".into());
+    }
+    // A read limit the latency timer cannot fit is refused before any trial.
+    crate::servo_side(
+        &crate::BusArgs {
+            via_bus: args.via_bus,
+            latency_timer_ms: args.latency_timer_ms,
+            command_lag_ticks: args.command_lag_ticks,
+        },
+        args.reads_per_tick,
+    )?;
     let all = jobs(args)?;
     if args.list {
         for job in &all {
@@ -824,6 +850,54 @@ mod tests {
         );
         assert!(
             lines[5].starts_with("| flat | adaptive, direct 1 ms | 6 | 1 |"),
+            "{table}"
+        );
+    }
+
+    #[test]
+    fn a_bench_at_a_read_limit_runs_every_trial_at_it_and_tables_it_apart() {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            bench: BenchArgs,
+        }
+        let parse = |extra: &[&str]| {
+            let mut argv = vec!["bench", "--trials", "1", "--gaits", "tripod"];
+            argv.extend_from_slice(extra);
+            <Cli as clap::Parser>::try_parse_from(argv).unwrap().bench
+        };
+        let bench = parse(&["--reads-per-tick", "18"]);
+        let all = jobs(&bench).unwrap();
+        let trial = run_args(&all[0], &bench);
+        assert_eq!(trial.reads_per_tick, Some(18));
+        assert!(command(&trial).contains(" --reads-per-tick 18 "));
+        // Refused before any trial: more reads than a 16 ms timer fits, or
+        // a read limit through the bus (the bus master's reads are its own).
+        let never = AtomicBool::new(false);
+        for extra in [
+            &["--reads-per-tick", "18", "--latency-timer-ms", "16"][..],
+            &["--reads-per-tick", "18", "--via-bus"],
+        ] {
+            let e = run(&parse(extra), &never).unwrap_err();
+            assert!(e.contains("--reads-per-tick"), "{e}");
+        }
+        // Its rows group apart from the default's.
+        let direct = row("flat", true, 0.011, "0.1");
+        let at_18 = direct.replace(" --csv-row", " --reads-per-tick 18 --csv-row");
+        let at_1_ms = direct.replace(
+            " --csv-row",
+            " --latency-timer-ms 1 --reads-per-tick 18 --csv-row",
+        );
+        let text = format!("{direct}\n{at_18}\n{at_1_ms}\n");
+        let table = table(&parse_rows("t.csv", &text).unwrap());
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines.len(), 5, "{table}");
+        assert!(
+            lines[3].starts_with("| flat | adaptive, 18 reads a tick | 6 | 1 |"),
+            "{table}"
+        );
+        assert!(
+            lines[4].starts_with("| flat | adaptive, direct 1 ms, 18 reads a tick | 6 | 1 |"),
             "{table}"
         );
     }

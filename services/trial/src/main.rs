@@ -141,7 +141,10 @@ pub(crate) const DEFAULT_LATENCY_TIMER_MS: f64 = 16.0;
 /// The latency timer and reads a tick of a trial: given, or from each
 /// other (the latency timer 16 ms unless more than two reads are asked
 /// for, then 1 ms; the reads as many as the latency fits).
-fn servo_side(bus: &BusArgs, reads_per_tick: Option<u8>) -> Result<(f64, usize), String> {
+pub(crate) fn servo_side(
+    bus: &BusArgs,
+    reads_per_tick: Option<u8>,
+) -> Result<(f64, usize), String> {
     let latency_timer_ms =
         bus.latency_timer_ms
             .unwrap_or(if reads_per_tick.is_some_and(|r| r > 2) {
