@@ -4,14 +4,18 @@
 
 mod common;
 
-#[test]
-fn the_operator_steers_the_adaptive_gait_round_a_left_turn_over_rough_ground() {
-    // A short version of the built-in `turn`: 0.2 m ahead, 90 deg left on
-    // the spot, 0.25 m up +y, on a rough patch of its own.
-    let course = "name = \"short-turn\"\ngoal_x_m = 0.2\ngoal_y_m = 0.25\ntime_limit_s = 200\nfriction = 0.8\n\
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// A short version of the built-in `turn`: 0.2 m ahead, 90 deg left on the
+/// spot, 0.25 m up +y, on a rough patch of its own.
+const SHORT_TURN_COURSE: &str = "name = \"short-turn\"\ngoal_x_m = 0.2\ngoal_y_m = 0.25\ntime_limit_s = 200\nfriction = 0.8\n\
                   [heightfield]\norigin_m = [-0.5, -0.6]\nsize_m = [1.4, 1.4]\ncell_m = 0.05\namplitude_m = 0.015\nseed = 5\n\
                   [[waypoint]]\nx_m = 0.2\ny_m = 0.0\n[[waypoint]]\nx_m = 0.2\ny_m = 0.12\n";
-    let (report, gait_log) = common::run_trial(course, "adaptive", &[]);
+
+#[test]
+fn the_operator_steers_the_adaptive_gait_round_a_left_turn_over_rough_ground() {
+    let (report, gait_log) = common::run_trial(SHORT_TURN_COURSE, "adaptive", &[]);
     assert_eq!(report["success"], true, "{report}\n{gait_log}");
     assert_eq!(report["waypoints_passed"], "2/2", "{report}");
     assert!(
@@ -31,4 +35,43 @@ fn the_operator_steers_the_adaptive_gait_round_a_left_turn_over_rough_ground() {
         !gait_log.contains("no answer from the operator"),
         "{gait_log}"
     );
+}
+
+#[test]
+fn a_course_with_waypoints_repeats_tick_for_tick_however_busy_the_machine() {
+    // The operator's commands are stamped with the truth's ticks and waited
+    // for (lockstep), so a run beside two spinning threads is the same trial.
+    let (quiet, _) = common::run_trial(SHORT_TURN_COURSE, "adaptive", &[]);
+    let stop = Arc::new(AtomicBool::new(false));
+    let hogs: Vec<_> = (0..2)
+        .map(|_| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let mut x = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                }
+            })
+        })
+        .collect();
+    let (busy, _) = common::run_trial(SHORT_TURN_COURSE, "adaptive", &[]);
+    stop.store(true, Ordering::Relaxed);
+    for hog in hogs {
+        hog.join().unwrap();
+    }
+    for key in [
+        "success",
+        "distance_m",
+        "sim_time_s",
+        "speed_m_per_s",
+        "max_tilt_deg",
+        "peak_femur_torque_frac",
+        "landings",
+        "ticks_by_feet_down",
+        "lateral_error_m",
+        "yaw_drift_deg_per_m",
+        "waypoints_passed",
+    ] {
+        assert_eq!(quiet[key], busy[key], "{key}: quiet {quiet}\nbusy {busy}");
+    }
 }
