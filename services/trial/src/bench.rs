@@ -118,6 +118,16 @@ fn jobs(args: &BenchArgs) -> Result<Vec<Job>, String> {
     Ok(jobs)
 }
 
+/// The servo side of every trial: the FTDI default latency (two reads a
+/// tick) unless given; the direct simulator unless the bus is asked for.
+fn bus_args(args: &BenchArgs) -> BusArgs {
+    BusArgs {
+        via_bus: args.via_bus,
+        latency_timer_ms: args.latency_timer_ms,
+        command_lag_ticks: args.command_lag_ticks,
+    }
+}
+
 fn run_args(job: &Job, args: &BenchArgs) -> RunArgs {
     RunArgs {
         scenario: job.scenario.clone(),
@@ -127,13 +137,7 @@ fn run_args(job: &Job, args: &BenchArgs) -> RunArgs {
         log_dir: None,
         truth_csv: None,
         kill: Vec::new(),
-        // The FTDI default latency (two reads a tick) unless given; the
-        // direct simulator unless the bus is asked for.
-        bus: BusArgs {
-            via_bus: args.via_bus,
-            latency_timer_ms: args.latency_timer_ms,
-            command_lag_ticks: args.command_lag_ticks,
-        },
+        bus: bus_args(args),
         randomize: Some(job.seed),
         substeps: args.substeps,
         solver_iterations: args.solver_iterations,
@@ -529,14 +533,7 @@ pub fn run(args: &BenchArgs, shutdown: &AtomicBool) -> Result<(), String> {
         return Err("--reads-per-tick is the direct simulator's: through the bus the bus master reads what its latency timer fits (give --latency-timer-ms 1 for every servo every tick)".into());
     }
     // A read limit the latency timer cannot fit is refused before any trial.
-    crate::servo_side(
-        &crate::BusArgs {
-            via_bus: args.via_bus,
-            latency_timer_ms: args.latency_timer_ms,
-            command_lag_ticks: args.command_lag_ticks,
-        },
-        args.reads_per_tick,
-    )?;
+    crate::servo_side(&bus_args(args), args.reads_per_tick)?;
     let all = jobs(args)?;
     if args.list {
         for job in &all {
@@ -649,6 +646,17 @@ fn open_csv(path: &Path) -> Result<std::fs::File, String> {
 mod tests {
     use super::*;
 
+    /// `hexapod-trial bench` arguments as the command line gives them.
+    fn bench_args(argv: &[&str]) -> BenchArgs {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            bench: BenchArgs,
+        }
+        let argv = std::iter::once("bench").chain(argv.iter().copied());
+        <Cli as clap::Parser>::try_parse_from(argv).unwrap().bench
+    }
+
     #[test]
     fn wilson_matches_hand_values() {
         // n = 20, z = 1.96: z^2/n = 0.19208.
@@ -755,13 +763,7 @@ mod tests {
 
     #[test]
     fn by_default_the_benchmark_runs_the_papers_two_gaits_on_every_built_in() {
-        #[derive(clap::Parser)]
-        struct Cli {
-            #[command(flatten)]
-            bench: BenchArgs,
-        }
-        let cli = <Cli as clap::Parser>::try_parse_from(["bench", "--trials", "2"]).unwrap();
-        let all = jobs(&cli.bench).unwrap();
+        let all = jobs(&bench_args(&["--trials", "2"])).unwrap();
         assert_eq!(all.len(), 2 * BUILT_INS.len() * 2);
         assert!(
             all.iter()
@@ -805,13 +807,7 @@ mod tests {
 
     #[test]
     fn a_bench_through_the_bus_runs_every_trial_there_and_tables_it_apart() {
-        #[derive(clap::Parser)]
-        struct Cli {
-            #[command(flatten)]
-            bench: BenchArgs,
-        }
-        let cli = <Cli as clap::Parser>::try_parse_from([
-            "bench",
+        let bench = bench_args(&[
             "--trials",
             "1",
             "--gaits",
@@ -819,10 +815,9 @@ mod tests {
             "--via-bus",
             "--latency-timer-ms",
             "1",
-        ])
-        .unwrap();
-        let all = jobs(&cli.bench).unwrap();
-        let run = run_args(&all[0], &cli.bench);
+        ]);
+        let all = jobs(&bench).unwrap();
+        let run = run_args(&all[0], &bench);
         assert!(run.bus.via_bus);
         assert_eq!(run.bus.latency_timer_ms, Some(1.0));
         assert!(command(&run).contains(" --via-bus --latency-timer-ms 1 "));
@@ -856,15 +851,10 @@ mod tests {
 
     #[test]
     fn a_bench_at_a_read_limit_runs_every_trial_at_it_and_tables_it_apart() {
-        #[derive(clap::Parser)]
-        struct Cli {
-            #[command(flatten)]
-            bench: BenchArgs,
-        }
         let parse = |extra: &[&str]| {
-            let mut argv = vec!["bench", "--trials", "1", "--gaits", "tripod"];
+            let mut argv = vec!["--trials", "1", "--gaits", "tripod"];
             argv.extend_from_slice(extra);
-            <Cli as clap::Parser>::try_parse_from(argv).unwrap().bench
+            bench_args(&argv)
         };
         let bench = parse(&["--reads-per-tick", "18"]);
         let all = jobs(&bench).unwrap();
