@@ -39,6 +39,7 @@
 //! 0.80 of stall, one trial at half its speed).
 
 use super::heading::SETTLE_TICKS;
+use super::pattern::{Pattern, members};
 use super::{Planner, Stage};
 use hexapod_ipc::messages::ServoState;
 use hexapod_model::kinematics::JointKind;
@@ -84,6 +85,8 @@ impl Planner {
     fn loads_are_read(&self) -> bool {
         self.config.load_evening_m_per_unit > 0.0
             && self.stance_is_felt()
+            && self.pattern == Pattern::Pentapod
+            && members(&self.swing).count() == 1
             && matches!(self.stage, Stage::Forward { .. } | Stage::Down { .. })
     }
 
@@ -363,6 +366,36 @@ mod tests {
         p.new_swing_for_load_evening();
         read(&mut p, &[(LegId::RF, 3), (LegId::RR, 9)]);
         assert_eq!(p.feet, feet);
+    }
+
+    #[test]
+    fn a_ripple_pair_in_the_air_evens_no_load() {
+        // Its standing feet are pressed when light (`stance_load`), but not
+        // evened: evened during the swing, over 40 rough worlds the ripple
+        // stood on three feet in one world more and its heaviest landing
+        // rose from 0.556 to 0.625 of stall.
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Ripple));
+        p.swing = pattern::set_of(&[LegId::LM, LegId::RM]);
+        p.stage = Stage::Forward {
+            from: p.feet,
+            ticks: 4,
+            done: 0,
+        };
+        let held = femurs_read_at(&p, 0, &[]);
+        feel(&mut p, &held);
+        let feet = p.feet;
+        let corners = [
+            (LegId::LF, 3),
+            (LegId::LR, 3),
+            (LegId::RF, 3),
+            (LegId::RR, 9),
+        ];
+        read(&mut p, &corners);
+        assert_eq!(p.feet, feet);
+        // The same loads with a lone pentapod leg in the air are evened.
+        let mut pentapod = swinging_forward();
+        read(&mut pentapod, &rr_at(3, 9));
+        assert!(pentapod.load_evening.moves > 0);
     }
 
     #[test]

@@ -356,6 +356,9 @@ pub struct Planner {
     /// Ticks the swing forward has waited for this lift to be felt (from 0
     /// at each `begin_up`).
     lift_wait_ticks: u32,
+    /// Whether this lift starts with `swing::LIFT_EASE_M` (set at each
+    /// `begin_up`, which makes every lift).
+    lift_eased: bool,
     /// An overloaded leg being relieved (see `health`).
     relief: Option<health::Relief>,
     /// Overload reliefs of each leg since its foot last landed (see
@@ -406,6 +409,7 @@ impl Planner {
             suspect_holds: 0,
             femur_short_of_command_units: [0; NUM_LEGS],
             lift_wait_ticks: 0,
+            lift_eased: false,
             relief: None,
             reliefs_since_step: [0; NUM_LEGS],
             ground_lead_m: [0.0; NUM_LEGS],
@@ -641,6 +645,10 @@ impl Planner {
         let lift = Vector3::new(0.0, 0.0, self.config.lift_m);
         let to = std::array::from_fn(|i| self.feet[i] + lift);
         let mut ticks = self.swing_ticks(&self.feet, &to, self.config.up_ticks);
+        self.lift_eased = self.eases_lift();
+        if self.lift_eased {
+            ticks += swing::LIFT_EASE_M.len() as u32;
+        }
         if let Some(c) = carry.as_mut().filter(|c| c.lift_delay == 0) {
             if self.pattern == Pattern::Pentapod {
                 // Its lifting foot goes back with the shift (see `up`).

@@ -14,7 +14,9 @@
 //! So while a lone leg lifts, swings forward and goes down, a standing
 //! femur is read in the spare slot of the read list, the feet farthest
 //! from the swing foot first, round after round: a foot read loaded early
-//! in a swing can lose its load later in it. A femur asked for is not
+//! in a swing can lose its load later in it. (A group of legs in the air,
+//! the ripple's or the tripod's, is felt the same way: with 18 reads a
+//! tick every standing femur is read anyway.) A femur asked for is not
 //! asked for again until its reading has come (the servo side's pipeline
 //! delivers it a tick or two later). Swinging forward and down the
 //! standing legs hold still in the body frame, and their error is load.
@@ -34,7 +36,7 @@
 //! again later. The leveller fits its plane through the pressed footholds
 //! after the next landing.
 
-use super::pattern::{Pattern, members};
+use super::pattern::members;
 use super::{Planner, PlannerEvent, Stage};
 use hexapod_ipc::messages::{ContactCalibration, ServoState};
 use hexapod_model::kinematics::JointKind;
@@ -87,12 +89,15 @@ pub(super) struct StanceLoad {
 
 impl Planner {
     /// Whether this tick's stage lets the standing feet be felt: a sensing
-    /// pentapod with a lone leg swinging forward or going down.
+    /// gait with its swing legs lifting, swinging forward or going down.
+    /// (The ripple's and tripod's too: at 18 reads every standing femur is
+    /// read at every tick, and a foot the group's lift left light is
+    /// pressed while the group is in the air. With the eased lift
+    /// (`swing::LIFT_EASE_M`), ripple at 18 reads, rough worlds 1-20:
+    /// ticks on three feet 150 -> 18, worlds with any 14 -> 7.)
     pub(super) fn stance_is_felt(&self) -> bool {
         self.senses()
             && self.to_stance.is_none()
-            && self.pattern == Pattern::Pentapod
-            && members(&self.swing).count() == 1
             && matches!(
                 self.stage,
                 Stage::Up { .. } | Stage::Forward { .. } | Stage::Down { .. }
@@ -522,6 +527,41 @@ mod tests {
             panic!("still lifting");
         };
         assert!((c.feet[rm].z - (feet[rm].z - PRESS_STEP_M)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_ripple_foot_its_pair_lifted_off_is_pressed() {
+        // LF and RR lift together; LM, read light as they go, is pressed.
+        let robot = RobotModel::default();
+        let mut p = Planner::new(robot, GaitConfig::new(GaitKind::Ripple));
+        p.swing = pattern::set_of(&[LegId::LF, LegId::RR]);
+        p.stage = Stage::Up {
+            from: p.feet,
+            ticks: 6,
+            done: 1,
+            carry: None,
+        };
+        assert!(p.stance_is_felt());
+        let lm = LegId::LM.index();
+        let z0 = p.feet[lm].z;
+        p.feel_stance(
+            &femurs_read(&p, &[(LegId::LM, 0), (LegId::RM, 3), (LegId::LR, 3)]),
+            Some(&calibration()),
+        );
+        assert_eq!(p.stance_load.pressing, Some(LegId::LM));
+        assert!((p.feet[lm].z - (z0 - PRESS_STEP_M)).abs() < 1e-12);
+        // The swing legs are never pressed.
+        assert_eq!(p.stance_load.pressed_m[LegId::RR.index()], 0.0);
+        // Every standing femur is read anyway (18 reads a tick): the one
+        // pressed comes right after the pair's.
+        assert_eq!(
+            p.swing_reads()[..3],
+            [
+                joint_index(LegId::LF, JointKind::Femur) as u8,
+                joint_index(LegId::RR, JointKind::Femur) as u8,
+                joint_index(LegId::LM, JointKind::Femur) as u8
+            ]
+        );
     }
 
     #[test]

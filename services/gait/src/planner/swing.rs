@@ -2,6 +2,7 @@
 //! height to its stance point plus half a stride (or to its stance point
 //! itself while stepping back to the default stance).
 
+use super::body_shift::SMOOTH_GROUND_M;
 use super::pattern::{self, members};
 use super::{CarriedShift, Pattern, Planner, Stage, Step};
 use hexapod_model::legs::{LegId, NUM_LEGS};
@@ -29,6 +30,22 @@ const MAX_LIFT_WAIT_TICKS: u32 = 4;
 /// this one; worlds 1-6 mean 7.5 -> 4.7 deg/m; flat ground, nominal world,
 /// at 1.95 cm/s either way, its landings within 3 mm).
 const FELT_LIFT_GROUND_M: f64 = 0.005;
+
+/// The heights a group of legs lifting together first goes to, one tick
+/// each, before it lifts at the servos' pace: its feet hand their load to
+/// the feet left standing over two ticks instead of one, and the standing
+/// femurs, read every tick at 18 reads, show a foot the handover left
+/// light while the group still stands on part of its weight, in time for
+/// `stance_load` to press it down. Lifted at once, on rough ground the
+/// body dropped onto the feet left standing, and the ripple's four
+/// twisted: a diagonal pair took 8-11 N and a foot let go for a few
+/// ticks. Ripple at 18 reads, randomised rough worlds 1-40, with the
+/// standing feet pressed: worlds with a moment on three feet 36 -> 21
+/// (ticks 456 -> 83), trials over 0.5 of stall 27 -> 3, two feet in 4
+/// worlds -> none, at 3.41 -> 3.13 cm/s median. Over worlds 1-20 one tick
+/// of 2 mm instead: 15 worlds on three feet for a moment against 7; the
+/// ease without the presses: 14, the presses without the ease: 15.
+pub(super) const LIFT_EASE_M: [f64; 2] = [0.0015, 0.003];
 
 impl Planner {
     /// Lifts the swing legs `lift_m` above the feet `from` over `ticks`;
@@ -100,7 +117,7 @@ impl Planner {
             .is_some_and(|c| !c.stopped && done + 1 < c.ticks);
         let lifting = done + 1 < delay + ticks;
         if let Some(k) = done.checked_sub(delay) {
-            let s = self.swing_progress(k, ticks);
+            let s = self.lift_progress(k, ticks);
             for leg in members(&self.swing.clone()) {
                 let i = leg.index();
                 self.move_swing_foot(leg, from[i] + Vector3::new(0.0, 0.0, cfg.lift_m * s));
@@ -137,6 +154,47 @@ impl Planner {
                 carry,
             }
         })
+    }
+
+    /// Whether the group about to lift (`self.swing`) eases into its lift
+    /// (`LIFT_EASE_M`): a sensing gait's legs lifting together on ground
+    /// that has not proven smooth. Four or more feet left standing carry
+    /// the body in more ways than statics fix, and a twist among them
+    /// leaves one light: there the ground counts as uneven from
+    /// `FELT_LIFT_GROUND_M`. Three feet left standing (the tripod's) carry
+    /// the shares statics gives them, and the ease only slows the
+    /// handover: from `SMOOTH_GROUND_M`, where the tripod no longer lifts
+    /// into the body shift. (At `FELT_LIFT_GROUND_M` the tripod walked
+    /// 5.02 cm/s median on flat randomised worlds 1-20 against 5.24, at
+    /// `SMOOTH_GROUND_M` 5.26, both with no two-feet moment on rough
+    /// worlds 1-20, against 3 worlds without the ease.)
+    pub(super) fn eases_lift(&self) -> bool {
+        let lifting = members(&self.swing).count();
+        if !self.senses() || lifting < 2 {
+            return false;
+        }
+        let bar_m = if NUM_LEGS - lifting > 3 {
+            FELT_LIFT_GROUND_M
+        } else {
+            SMOOTH_GROUND_M
+        };
+        self.chooser.surprise_m() >= bar_m
+    }
+
+    /// How far up the lift is after its tick `k` of `ticks` (0-1 of
+    /// `lift_m`): an eased lift's first ticks go to `LIFT_EASE_M`, the
+    /// rest at the pace from there.
+    fn lift_progress(&self, k: u32, ticks: u32) -> f64 {
+        let ease = LIFT_EASE_M.len() as u32;
+        if !self.lift_eased || ticks <= ease {
+            return self.swing_progress(k, ticks);
+        }
+        let lift_m = self.config.lift_m;
+        if k < ease {
+            return (LIFT_EASE_M[k as usize] / lift_m).min(1.0);
+        }
+        let eased = (LIFT_EASE_M[LIFT_EASE_M.len() - 1] / lift_m).min(1.0);
+        eased + (1.0 - eased) * self.swing_progress(k - ease, ticks - ease)
     }
 
     /// A sensing gait on ground that has proven uneven (a landing of the
@@ -384,6 +442,81 @@ mod tests {
             Stage::Up { from: next, .. } => assert_eq!(next[i], held[i]),
             other => panic!("{other:?}"),
         }
+    }
+
+    /// `kind`'s group at `group_pos` begins its lift after a landing
+    /// `surprise_m` off the expected ground.
+    fn lift_begun(kind: GaitKind, group_pos: usize, surprise_m: f64) -> (Planner, Stage) {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(kind));
+        p.chooser.observe_landing(surprise_m);
+        p.group_pos = group_pos;
+        let stage = p.begin_up();
+        (p, stage)
+    }
+
+    /// The lift's ticks, and the swing feet's heights above their lift-off
+    /// after each tick (every swing foot rises alike).
+    fn lift_heights(p: &mut Planner, stage: Stage) -> (u32, Vec<f64>) {
+        let Stage::Up { from, ticks, .. } = stage else {
+            panic!("{stage:?}");
+        };
+        let leg = members(&p.swing).next().unwrap().index();
+        let heights = (0..ticks)
+            .map(|done| {
+                p.up(0, &from, ticks, done, None);
+                p.feet[leg].z - from[leg].z
+            })
+            .collect();
+        (ticks, heights)
+    }
+
+    #[test]
+    fn a_group_lifting_together_on_uneven_ground_eases_into_its_lift() {
+        // The ripple's middle pair (its second group) after a landing 7 mm
+        // off: 1.5 mm, 3 mm, then the paced lift from there.
+        let (mut p, stage) = lift_begun(GaitKind::Ripple, 1, 0.007);
+        assert_eq!(p.swing, pattern::set_of(&[LegId::LM, LegId::RM]));
+        let (ticks, heights) = lift_heights(&mut p, stage);
+        let lift_m = p.config.lift_m;
+        // After landings 3 mm off (flat ground's spread) it lifts at once,
+        // in two ticks fewer.
+        let (mut smooth, stage) = lift_begun(GaitKind::Ripple, 1, 0.003);
+        let (plain_ticks, plain) = lift_heights(&mut smooth, stage);
+        assert_eq!(ticks, plain_ticks + 2);
+        assert!(plain[0] > 0.003, "{plain:?}");
+        assert!((heights[0] - 0.0015).abs() < 1e-9, "{heights:?}");
+        assert!((heights[1] - 0.003).abs() < 1e-9, "{heights:?}");
+        // From 3 mm at the pace of the plain lift's steps.
+        let plain_step = plain[1] - plain[0];
+        let step = heights[3] - heights[2];
+        assert!(
+            (step - plain_step * (lift_m - 0.003) / lift_m).abs() < 1e-9,
+            "{step} vs {plain_step}"
+        );
+        assert!((heights[heights.len() - 1] - lift_m).abs() < 1e-9);
+        assert!((plain[plain.len() - 1] - lift_m).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_tripod_eases_only_where_it_would_not_lift_into_the_shift_and_a_lone_leg_never() {
+        // Three feet left standing carry what statics gives them: the
+        // tripod eases from 1 cm off, not 7 mm.
+        let (_, not_yet) = lift_begun(GaitKind::Tripod, 0, 0.007);
+        let (mut p, eased) = lift_begun(GaitKind::Tripod, 0, 0.012);
+        let (Stage::Up { ticks: a, .. }, Stage::Up { ticks: b, .. }) = (&not_yet, &eased) else {
+            panic!("{not_yet:?} {eased:?}");
+        };
+        assert_eq!(*b, a + 2);
+        let (_, heights) = lift_heights(&mut p, eased);
+        assert!((heights[0] - 0.0015).abs() < 1e-9, "{heights:?}");
+        // The pentapod's lone leg, after a landing 2 cm off: no ease.
+        let (mut p, stage) = lift_begun(GaitKind::Adaptive, 0, 0.02);
+        assert!(!p.lift_eased);
+        let (_, heights) = lift_heights(&mut p, stage);
+        assert!(heights[0] > 0.003, "{heights:?}");
+        // Nor the open-loop tripod, which feels nothing.
+        let (p, _) = lift_begun(GaitKind::RegularTripod, 0, 0.02);
+        assert!(!p.lift_eased);
     }
 
     #[test]
