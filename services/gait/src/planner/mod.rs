@@ -645,15 +645,19 @@ impl Planner {
         let lift = Vector3::new(0.0, 0.0, self.config.lift_m);
         let to = std::array::from_fn(|i| self.feet[i] + lift);
         let mut ticks = self.swing_ticks(&self.feet, &to, self.config.up_ticks);
+        if let Some(c) = carry.as_mut().filter(|c| c.lift_delay == 0)
+            && self.pattern == Pattern::Pentapod
+        {
+            // Its lifting foot goes back with the shift (see `up`).
+            ticks = self.carried_lift_ticks(c, ticks, lift);
+        }
+        // The ease's ticks come before the paced lift, whose own ticks
+        // keep every joint to the pace (the ease moves them less).
         self.lift_eased = self.eases_lift();
         if self.lift_eased {
             ticks += swing::LIFT_EASE_M.len() as u32;
         }
         if let Some(c) = carry.as_mut().filter(|c| c.lift_delay == 0) {
-            if self.pattern == Pattern::Pentapod {
-                // Its lifting foot goes back with the shift (see `up`).
-                ticks = self.carried_lift_ticks(c, ticks, lift);
-            }
             // The lift takes this long anyway: a shift as slow costs no
             // time and asks the standing legs less.
             c.ticks = c.ticks.max(ticks);

@@ -31,15 +31,17 @@ const MAX_LIFT_WAIT_TICKS: u32 = 4;
 /// at 1.95 cm/s either way, its landings within 3 mm).
 const FELT_LIFT_GROUND_M: f64 = 0.005;
 
-/// The heights a group of legs lifting together first goes to, one tick
-/// each, before it lifts at the servos' pace: its feet hand their load to
-/// the feet left standing over two ticks instead of one, and the standing
-/// femurs, read every tick at 18 reads, show a foot the handover left
-/// light while the group still stands on part of its weight, in time for
-/// `stance_load` to press it down. Lifted at once, on rough ground the
-/// body dropped onto the feet left standing, and the ripple's four
-/// twisted: a diagonal pair took 8-11 N and a foot let go for a few
-/// ticks. Ripple at 18 reads, randomised rough worlds 1-40, with the
+/// The heights a lifting leg or group first goes to on uneven ground, one
+/// tick each, before it lifts at the servos' pace: its feet hand their
+/// load to the feet left standing over two ticks instead of one, and the
+/// standing femurs (every one every tick at 18 reads, one a tick at 2)
+/// show a foot the handover left light while the lifting feet still carry
+/// part of the weight, in time for `stance_load` to press it down. Lifted
+/// at once, on rough ground the body dropped onto the feet left standing,
+/// and the ripple's four twisted: a diagonal pair took 8-11 N and a foot
+/// let go for a few ticks. The pentapod at 2 reads over randomised worlds
+/// 1-10 of the five terrains off flat ground: trials over 0.5 of stall
+/// 17 -> 3 of 50, 3-7 % slower, flat ground unchanged. Ripple at 18 reads, randomised rough worlds 1-40, with the
 /// standing feet pressed: worlds with a moment on three feet 36 -> 21
 /// (ticks 456 -> 83), trials over 0.5 of stall 27 -> 3, two feet in 4
 /// worlds -> none, at 3.41 -> 3.13 cm/s median. Over worlds 1-20 one tick
@@ -156,9 +158,10 @@ impl Planner {
         })
     }
 
-    /// Whether the group about to lift (`self.swing`) eases into its lift
-    /// (`LIFT_EASE_M`): a sensing gait's legs lifting together on ground
-    /// that has not proven smooth. Four or more feet left standing carry
+    /// Whether the legs about to lift (`self.swing`) ease into their lift
+    /// (`LIFT_EASE_M`): a sensing gait's, on ground that has not proven
+    /// smooth. Four or more feet left standing (the pentapod's five, the
+    /// ripple's four) carry
     /// the body in more ways than statics fix, and a twist among them
     /// leaves one light: there the ground counts as uneven from
     /// `FELT_LIFT_GROUND_M`. Three feet left standing (the tripod's) carry
@@ -170,7 +173,7 @@ impl Planner {
     /// worlds 1-20, against 3 worlds without the ease.)
     pub(super) fn eases_lift(&self) -> bool {
         let lifting = members(&self.swing).count();
-        if !self.senses() || lifting < 2 {
+        if !self.senses() || lifting == 0 {
             return false;
         }
         let bar_m = if NUM_LEGS - lifting > 3 {
@@ -498,7 +501,8 @@ mod tests {
     }
 
     #[test]
-    fn a_tripod_eases_only_where_it_would_not_lift_into_the_shift_and_a_lone_leg_never() {
+    fn a_tripod_eases_only_where_it_would_not_lift_into_the_shift_a_lone_leg_from_five_millimetres()
+    {
         // Three feet left standing carry what statics gives them: the
         // tripod eases from 1 cm off, not 7 mm.
         let (_, not_yet) = lift_begun(GaitKind::Tripod, 0, 0.007);
@@ -509,14 +513,19 @@ mod tests {
         assert_eq!(*b, a + 2);
         let (_, heights) = lift_heights(&mut p, eased);
         assert!((heights[0] - 0.0015).abs() < 1e-9, "{heights:?}");
-        // The pentapod's lone leg, after a landing 2 cm off: no ease.
-        let (mut p, stage) = lift_begun(GaitKind::Adaptive, 0, 0.02);
+        // The pentapod's lone leg, five feet left standing: from 5 mm.
+        let (mut p, stage) = lift_begun(GaitKind::Adaptive, 0, 0.003);
         assert!(!p.lift_eased);
         let (_, heights) = lift_heights(&mut p, stage);
         assert!(heights[0] > 0.003, "{heights:?}");
-        // Nor the open-loop tripod, which feels nothing.
-        let (p, _) = lift_begun(GaitKind::RegularTripod, 0, 0.02);
-        assert!(!p.lift_eased);
+        let (mut p, stage) = lift_begun(GaitKind::Adaptive, 0, 0.007);
+        let (_, heights) = lift_heights(&mut p, stage);
+        assert!((heights[0] - 0.0015).abs() < 1e-9, "{heights:?}");
+        // Never the open-loop gaits, which feel nothing.
+        for kind in [GaitKind::RegularTripod, GaitKind::Regular] {
+            let (p, _) = lift_begun(kind, 0, 0.02);
+            assert!(!p.lift_eased);
+        }
     }
 
     #[test]
