@@ -93,7 +93,7 @@ impl Planner {
     /// the last landings met the ground within `SMOOTH_GROUND_M` of where
     /// the standing feet expected it (on three legs over rough ground the
     /// tripod's femurs reached 0.72 of stall).
-    fn may_carry_shift(&self) -> bool {
+    pub(super) fn may_carry_shift(&self) -> bool {
         self.pattern == super::Pattern::Pentapod || self.chooser.surprise_m() < SMOOTH_GROUND_M
     }
 

@@ -645,19 +645,17 @@ impl Planner {
         let lift = Vector3::new(0.0, 0.0, self.config.lift_m);
         let to = std::array::from_fn(|i| self.feet[i] + lift);
         let mut ticks = self.swing_ticks(&self.feet, &to, self.config.up_ticks);
-        if let Some(c) = carry.as_mut().filter(|c| c.lift_delay == 0)
-            && self.pattern == Pattern::Pentapod
-        {
-            // Its lifting foot goes back with the shift (see `up`).
-            ticks = self.carried_lift_ticks(c, ticks, lift);
-        }
-        // The ease's ticks come before the paced lift, whose own ticks
-        // keep every joint to the pace (the ease moves them less).
+        // The ease's ticks come first (`swing::lift_progress`); a carried
+        // lift's pace is checked on that path.
         self.lift_eased = self.eases_lift();
         if self.lift_eased {
             ticks += swing::LIFT_EASE_M.len() as u32;
         }
         if let Some(c) = carry.as_mut().filter(|c| c.lift_delay == 0) {
+            if self.pattern == Pattern::Pentapod {
+                // Its lifting foot goes back with the shift (see `up`).
+                ticks = self.carried_lift_ticks(c, ticks, lift);
+            }
             // The lift takes this long anyway: a shift as slow costs no
             // time and asks the standing legs less.
             c.ticks = c.ticks.max(ticks);
@@ -797,8 +795,9 @@ impl Planner {
     }
 
     /// Walking: the swing legs' femurs first (their tactile sense), then
-    /// a lone swing leg's tibia and coxa (the pentapod's list as it was),
-    /// then the other femurs, then the swing legs' other joints.
+    /// a standing femur felt for load (`stance_load`, every gait that
+    /// senses), then a lone swing leg's tibia and coxa (the pentapod's list
+    /// as it was), then the other femurs, then the swing legs' other joints.
     fn swing_reads(&self) -> Vec<u8> {
         let swing: Vec<LegId> = members(&self.swing).collect();
         let mut reads: Vec<u8> = swing
@@ -1073,7 +1072,10 @@ mod tests {
     /// feet: a lowering foot touches at its nominal height; the leveller
     /// answers every request. The largest goal change from one tick to the
     /// next, and the walk's steps.
-    fn walk_flat(kind: GaitKind, ticks: u64) -> (f64, u64) {
+    /// `kind` walking flat ground for `ticks`, every landing taken as
+    /// `surprise_m` off the expected ground (uneven ground's eased lifts):
+    /// the largest goal step of any joint between two ticks, and the steps.
+    fn walk_flat(kind: GaitKind, ticks: u64, surprise_m: f64) -> (f64, u64) {
         let robot = RobotModel::default();
         let mut planner = Planner::new(robot.clone(), GaitConfig::new(kind));
         let stance = stance_angles(&robot);
@@ -1082,6 +1084,7 @@ mod tests {
         let mut worst: f64 = 0.0;
         let mut previous: Option<[f32; NUM_JOINTS]> = None;
         for tick in 0..ticks {
+            planner.chooser.observe_landing(surprise_m);
             let mut c = contact(tick, None);
             for leg in LegId::ALL {
                 if planner.swing[leg.index()]
@@ -1122,11 +1125,19 @@ mod tests {
             GaitKind::Auto,
             GaitKind::RegularTripod,
         ] {
-            let (worst, steps) = walk_flat(kind, 1500);
-            assert!(steps >= 12, "{kind}: {steps} steps");
-            // The stand-up (0.8 rad/s) and the paced moves stay under the
-            // limit, with a margin for the fast lowering's femur steps.
-            assert!(worst <= limit * 1.05, "{kind}: a goal jumped {worst} rad");
+            // Smooth ground, and landings 7 mm and 12 mm off: the lifts
+            // eased in (the ripple's into a carried shift at 7 mm, the
+            // pentapod's always into one).
+            for surprise_m in [0.0, 0.007, 0.012] {
+                let (worst, steps) = walk_flat(kind, 1500, surprise_m);
+                assert!(steps >= 12, "{kind} at {surprise_m}: {steps} steps");
+                // The stand-up (0.8 rad/s) and the paced moves stay under the
+                // limit, with a margin for the fast lowering's femur steps.
+                assert!(
+                    worst <= limit * 1.05,
+                    "{kind} at {surprise_m}: a goal jumped {worst} rad"
+                );
+            }
         }
     }
 

@@ -96,6 +96,8 @@ impl Planner {
     /// then takes at least as long): the lifting foot rises from where it
     /// stands in the world, so in the body frame it also goes back with the
     /// shift, and the two motions together must keep to the swing's pace.
+    /// The lift is checked as `up` makes it (`lift_progress`: an eased
+    /// lift's first two ticks rise little and the rest faster).
     pub(super) fn carried_lift_ticks(
         &self,
         carry: &CarriedShift,
@@ -109,7 +111,11 @@ impl Planner {
                 pattern::members(&self.swing).all(|leg| {
                     let geometry = self.robot.leg_geometry(leg);
                     path_within(limit_rad, shift_ticks, |k| {
-                        let s = (f64::from(k) / f64::from(n)).min(1.0);
+                        // After k ticks: the lift as `up` makes it, eased
+                        // in or not.
+                        let s = k
+                            .checked_sub(1)
+                            .map_or(0.0, |done| self.lift_progress(done, n));
                         let foot = carry.feet_after(k.min(shift_ticks))[leg.index()] + lift * s;
                         geometry.inverse(&foot).ok()
                     })

@@ -531,7 +531,7 @@ mod tests {
 
     #[test]
     fn a_ripple_foot_its_pair_lifted_off_is_pressed() {
-        // LF and RR lift together; LM, read light as they go, is pressed.
+        // LF and RR lift together; RM, read light as they go, is pressed.
         let robot = RobotModel::default();
         let mut p = Planner::new(robot, GaitConfig::new(GaitKind::Ripple));
         p.swing = pattern::set_of(&[LegId::LF, LegId::RR]);
@@ -542,24 +542,33 @@ mod tests {
             carry: None,
         };
         assert!(p.stance_is_felt());
-        let lm = LegId::LM.index();
-        let z0 = p.feet[lm].z;
+        let (rm, rr) = (LegId::RM.index(), LegId::RR.index());
+        let feet = p.feet;
+        // RR, lifting, reads as light as RM: it is not pressed.
         p.feel_stance(
-            &femurs_read(&p, &[(LegId::LM, 0), (LegId::RM, 3), (LegId::LR, 3)]),
+            &femurs_read(
+                &p,
+                &[
+                    (LegId::LM, 3),
+                    (LegId::LR, 3),
+                    (LegId::RM, 0),
+                    (LegId::RR, 0),
+                ],
+            ),
             Some(&calibration()),
         );
-        assert_eq!(p.stance_load.pressing, Some(LegId::LM));
-        assert!((p.feet[lm].z - (z0 - PRESS_STEP_M)).abs() < 1e-12);
-        // The swing legs are never pressed.
-        assert_eq!(p.stance_load.pressed_m[LegId::RR.index()], 0.0);
-        // Every standing femur is read anyway (18 reads a tick): the one
-        // pressed comes right after the pair's.
+        assert_eq!(p.stance_load.pressing, Some(LegId::RM));
+        assert!((p.feet[rm].z - (feet[rm].z - PRESS_STEP_M)).abs() < 1e-12);
+        assert_eq!(p.feet[rr], feet[rr]);
+        assert_eq!(p.stance_load.pressed_m[rr], 0.0);
+        // The foot pressed is read right after the pair's femurs, ahead of
+        // the standing femurs before it in the list (LM, LR, RF).
         assert_eq!(
             p.swing_reads()[..3],
             [
                 joint_index(LegId::LF, JointKind::Femur) as u8,
                 joint_index(LegId::RR, JointKind::Femur) as u8,
-                joint_index(LegId::LM, JointKind::Femur) as u8
+                joint_index(LegId::RM, JointKind::Femur) as u8
             ]
         );
     }

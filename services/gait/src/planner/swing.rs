@@ -40,8 +40,9 @@ const FELT_LIFT_GROUND_M: f64 = 0.005;
 /// at once, on rough ground the body dropped onto the feet left standing,
 /// and the ripple's four twisted: a diagonal pair took 8-11 N and a foot
 /// let go for a few ticks. The pentapod at 2 reads over randomised worlds
-/// 1-10 of the five terrains off flat ground: trials over 0.5 of stall
-/// 17 -> 3 of 50, 3-7 % slower, flat ground unchanged. Ripple at 18 reads, randomised rough worlds 1-40, with the
+/// 1-20 of the five terrains off flat ground: trials over 0.5 of stall
+/// 28 -> 10 of 100, 3-8 % slower; the nominal flat world unchanged,
+/// randomised flat worlds 2.06 -> 2.03 cm/s median. Ripple at 18 reads, randomised rough worlds 1-40, with the
 /// standing feet pressed: worlds with a moment on three feet 36 -> 21
 /// (ticks 456 -> 83), trials over 0.5 of stall 27 -> 3, two feet in 4
 /// worlds -> none, at 3.41 -> 3.13 cm/s median. Over worlds 1-20 one tick
@@ -187,7 +188,7 @@ impl Planner {
     /// How far up the lift is after its tick `k` of `ticks` (0-1 of
     /// `lift_m`): an eased lift's first ticks go to `LIFT_EASE_M`, the
     /// rest at the pace from there.
-    fn lift_progress(&self, k: u32, ticks: u32) -> f64 {
+    pub(super) fn lift_progress(&self, k: u32, ticks: u32) -> f64 {
         let ease = LIFT_EASE_M.len() as u32;
         if !self.lift_eased || ticks <= ease {
             return self.swing_progress(k, ticks);
@@ -277,7 +278,9 @@ impl Planner {
 #[cfg(test)]
 mod tests {
     use super::super::*;
-    use super::{LIFT_LAG_UNITS, MAX_LIFT_WAIT_TICKS};
+    use super::{
+        FELT_LIFT_GROUND_M, LIFT_EASE_M, LIFT_LAG_UNITS, MAX_LIFT_WAIT_TICKS, SMOOTH_GROUND_M,
+    };
 
     fn planner() -> Planner {
         Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive))
@@ -476,7 +479,7 @@ mod tests {
     #[test]
     fn a_group_lifting_together_on_uneven_ground_eases_into_its_lift() {
         // The ripple's middle pair (its second group) after a landing 7 mm
-        // off: 1.5 mm, 3 mm, then the paced lift from there.
+        // off: the ease's heights, then the paced lift from there.
         let (mut p, stage) = lift_begun(GaitKind::Ripple, 1, 0.007);
         assert_eq!(p.swing, pattern::set_of(&[LegId::LM, LegId::RM]));
         let (ticks, heights) = lift_heights(&mut p, stage);
@@ -485,15 +488,17 @@ mod tests {
         // in two ticks fewer.
         let (mut smooth, stage) = lift_begun(GaitKind::Ripple, 1, 0.003);
         let (plain_ticks, plain) = lift_heights(&mut smooth, stage);
-        assert_eq!(ticks, plain_ticks + 2);
-        assert!(plain[0] > 0.003, "{plain:?}");
-        assert!((heights[0] - 0.0015).abs() < 1e-9, "{heights:?}");
-        assert!((heights[1] - 0.003).abs() < 1e-9, "{heights:?}");
-        // From 3 mm at the pace of the plain lift's steps.
+        assert_eq!(ticks, plain_ticks + LIFT_EASE_M.len() as u32);
+        assert!(plain[0] > LIFT_EASE_M[1], "{plain:?}");
+        for (height, ease) in heights.iter().zip(LIFT_EASE_M) {
+            assert!((height - ease).abs() < 1e-9, "{heights:?}");
+        }
+        // From the last ease height at the pace of the plain lift's steps.
         let plain_step = plain[1] - plain[0];
         let step = heights[3] - heights[2];
+        let eased_m = LIFT_EASE_M[LIFT_EASE_M.len() - 1];
         assert!(
-            (step - plain_step * (lift_m - 0.003) / lift_m).abs() < 1e-9,
+            (step - plain_step * (lift_m - eased_m) / lift_m).abs() < 1e-9,
             "{step} vs {plain_step}"
         );
         assert!((heights[heights.len() - 1] - lift_m).abs() < 1e-9);
@@ -501,30 +506,28 @@ mod tests {
     }
 
     #[test]
-    fn a_tripod_eases_only_where_it_would_not_lift_into_the_shift_a_lone_leg_from_five_millimetres()
-    {
-        // Three feet left standing carry what statics gives them: the
-        // tripod eases from 1 cm off, not 7 mm.
-        let (_, not_yet) = lift_begun(GaitKind::Tripod, 0, 0.007);
-        let (mut p, eased) = lift_begun(GaitKind::Tripod, 0, 0.012);
-        let (Stage::Up { ticks: a, .. }, Stage::Up { ticks: b, .. }) = (&not_yet, &eased) else {
-            panic!("{not_yet:?} {eased:?}");
-        };
-        assert_eq!(*b, a + 2);
-        let (_, heights) = lift_heights(&mut p, eased);
-        assert!((heights[0] - 0.0015).abs() < 1e-9, "{heights:?}");
-        // The pentapod's lone leg, five feet left standing: from 5 mm.
-        let (mut p, stage) = lift_begun(GaitKind::Adaptive, 0, 0.003);
-        assert!(!p.lift_eased);
-        let (_, heights) = lift_heights(&mut p, stage);
-        assert!(heights[0] > 0.003, "{heights:?}");
+    fn four_or_five_feet_left_standing_ease_from_five_millimetres_three_from_a_centimetre() {
+        let eases = |kind, surprise_m| lift_begun(kind, 0, surprise_m).0.lift_eased;
+        // The ripple (four feet left) and the pentapod's lone leg (five):
+        // from `FELT_LIFT_GROUND_M`.
+        for kind in [GaitKind::Ripple, GaitKind::Adaptive] {
+            assert!(!eases(kind, FELT_LIFT_GROUND_M - 1e-4), "{kind}");
+            assert!(eases(kind, FELT_LIFT_GROUND_M), "{kind}");
+        }
+        // The tripod's three carry what statics gives them: it eases
+        // exactly where it no longer lifts into the body shift.
+        for surprise_m in [0.007, SMOOTH_GROUND_M - 1e-4, SMOOTH_GROUND_M, 0.012] {
+            let (p, _) = lift_begun(GaitKind::Tripod, 0, surprise_m);
+            assert_eq!(p.lift_eased, !p.may_carry_shift(), "{surprise_m}");
+        }
+        assert!(eases(GaitKind::Tripod, SMOOTH_GROUND_M));
+        // The pentapod's lift goes on from the ease's heights.
         let (mut p, stage) = lift_begun(GaitKind::Adaptive, 0, 0.007);
         let (_, heights) = lift_heights(&mut p, stage);
-        assert!((heights[0] - 0.0015).abs() < 1e-9, "{heights:?}");
+        assert!((heights[0] - LIFT_EASE_M[0]).abs() < 1e-9, "{heights:?}");
         // Never the open-loop gaits, which feel nothing.
         for kind in [GaitKind::RegularTripod, GaitKind::Regular] {
-            let (p, _) = lift_begun(kind, 0, 0.02);
-            assert!(!p.lift_eased);
+            assert!(!eases(kind, 0.02), "{kind}");
         }
     }
 
