@@ -209,8 +209,14 @@ mod tests {
     /// A calibrated adaptive planner with LF swinging forward, its goals
     /// held since tick 0.
     fn swinging_forward() -> Planner {
-        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
-        p.swing = pattern::set_of(&[LegId::LF]);
+        swinging_forward_as(GaitKind::Adaptive, &[LegId::LF])
+    }
+
+    /// A calibrated `kind` planner with `legs` swinging forward, its goals
+    /// held since tick 0.
+    fn swinging_forward_as(kind: GaitKind, legs: &[LegId]) -> Planner {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(kind));
+        p.swing = pattern::set_of(legs);
         p.stage = Stage::Forward {
             from: p.feet,
             ticks: 4,
@@ -374,15 +380,7 @@ mod tests {
         // evened: evened during the swing, over 40 rough worlds the ripple
         // stood on three feet in one world more and its heaviest landing
         // rose from 0.556 to 0.625 of stall.
-        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Ripple));
-        p.swing = pattern::set_of(&[LegId::LM, LegId::RM]);
-        p.stage = Stage::Forward {
-            from: p.feet,
-            ticks: 4,
-            done: 0,
-        };
-        let held = femurs_read_at(&p, 0, &[]);
-        feel(&mut p, &held);
+        let mut p = swinging_forward_as(GaitKind::Ripple, &[LegId::LM, LegId::RM]);
         let feet = p.feet;
         let corners = [
             (LegId::LF, 3),
