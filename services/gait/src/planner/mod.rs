@@ -1068,13 +1068,11 @@ mod tests {
         assert_eq!(members(&p.swing).count(), 3);
     }
 
-    /// Walks a gait for `ticks` on flat ground made of the planner's own
+    /// Walks `kind` for `ticks` on flat ground made of the planner's own
     /// feet: a lowering foot touches at its nominal height; the leveller
-    /// answers every request. The largest goal change from one tick to the
-    /// next, and the walk's steps.
-    /// `kind` walking flat ground for `ticks`, every landing taken as
-    /// `surprise_m` off the expected ground (uneven ground's eased lifts):
-    /// the largest goal step of any joint between two ticks, and the steps.
+    /// answers every request; every landing is taken as `surprise_m` off
+    /// the expected ground (uneven ground's eased lifts). The largest goal
+    /// change from one tick to the next, and the walk's steps.
     fn walk_flat(kind: GaitKind, ticks: u64, surprise_m: f64) -> (f64, u64) {
         let robot = RobotModel::default();
         let mut planner = Planner::new(robot.clone(), GaitConfig::new(kind));

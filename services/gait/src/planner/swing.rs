@@ -41,9 +41,9 @@ const FELT_LIFT_GROUND_M: f64 = 0.005;
 /// and the ripple's four twisted: a diagonal pair took 8-11 N and a foot
 /// let go for a few ticks. The pentapod at 2 reads over randomised worlds
 /// 1-20 of the five terrains off flat ground: trials over 0.5 of stall
-/// 28 -> 10 of 100, 3-8 % slower; the nominal flat world unchanged,
-/// randomised flat worlds 2.06 -> 2.03 cm/s median. Ripple at 18 reads, randomised rough worlds 1-40, with the
-/// standing feet pressed: worlds with a moment on three feet 36 -> 21
+/// 28 -> 8 of 100, 1-9 % slower; the nominal flat world unchanged,
+/// randomised flat worlds 2.06 -> 2.03 cm/s median. Ripple at 18 reads,
+/// randomised rough worlds 1-40, with the standing feet pressed: worlds with a moment on three feet 36 -> 21
 /// (ticks 456 -> 83), trials over 0.5 of stall 27 -> 3, two feet in 4
 /// worlds -> none, at 3.41 -> 3.13 cm/s median. Over worlds 1-20 one tick
 /// of 2 mm instead: 15 worlds on three feet for a moment against 7; the
