@@ -43,6 +43,11 @@ struct Args {
     /// against the yaw the stance feet show).
     #[arg(long)]
     heading_hold: bool,
+    /// Turn added per metre walked, deg, counter-clockwise positive: the
+    /// robot file's `trim.yaw_deg_per_m`, overridden (a robot that pulls
+    /// to the right wants a positive trim).
+    #[arg(long, allow_hyphen_values = true)]
+    yaw_trim_deg_per_m: Option<f64>,
 }
 
 /// Longest wait for the contact detector's answer to a state.
@@ -111,7 +116,14 @@ fn worth_logging(event: &PlannerEvent, debug: bool) -> bool {
 }
 
 fn run(args: &Args) -> Result<(), BoxError> {
-    let robot = RobotModel::load_given(args.robot.as_deref())?;
+    let mut robot = RobotModel::load_given(args.robot.as_deref())?;
+    if let Some(trim) = args.yaw_trim_deg_per_m {
+        robot.trim.yaw_deg_per_m = trim;
+        robot
+            .trim
+            .validate()
+            .map_err(|e| format!("--yaw-trim-deg-per-m: {}", e.problem))?;
+    }
     let mut config = GaitConfig::new(args.gait);
     if let Some(stride) = args.stride_m {
         if !(stride.is_finite() && (0.0..=0.15).contains(&stride)) {

@@ -144,6 +144,7 @@ fn run_args(job: &Job, args: &BenchArgs) -> RunArgs {
         end_when_stuck: true,
         csv_row: false,
         heading_hold: false,
+        yaw_trim_deg_per_m: None,
     }
 }
 
@@ -185,6 +186,9 @@ fn command(args: &RunArgs) -> String {
     }
     if args.heading_hold {
         line.push_str(" --heading-hold");
+    }
+    if let Some(t) = args.yaw_trim_deg_per_m {
+        line.push_str(&format!(" --yaw-trim-deg-per-m {t}"));
     }
     if args.end_when_stuck {
         line.push_str(" --end-when-stuck");

@@ -110,6 +110,11 @@ pub(crate) struct RunArgs {
     /// --heading-hold`).
     #[arg(long)]
     heading_hold: bool,
+    /// Turn the gait adds per metre walked, deg, counter-clockwise
+    /// positive (`hexapod-gait --yaw-trim-deg-per-m`): the correction an
+    /// operator sets after watching the robot pull to one side.
+    #[arg(long, allow_hyphen_values = true)]
+    yaw_trim_deg_per_m: Option<f64>,
 }
 
 /// Which servo side a trial runs against.
@@ -303,6 +308,20 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
     if args.heading_hold {
         for service in plan.services.iter_mut().filter(|s| s.name == "gait") {
             service.args.push("--heading-hold".into());
+        }
+    }
+    if let Some(trim) = args.yaw_trim_deg_per_m {
+        // Refused before any process starts (the gait would refuse it too,
+        // and crash at each restart).
+        hexapod_model::robot::Trim {
+            yaw_deg_per_m: trim,
+        }
+        .validate()
+        .map_err(|e| format!("--yaw-trim-deg-per-m: {}", e.problem))?;
+        for service in plan.services.iter_mut().filter(|s| s.name == "gait") {
+            service
+                .args
+                .extend(["--yaw-trim-deg-per-m".into(), trim.to_string()]);
         }
     }
     for (name, at) in &args.kill {
@@ -565,6 +584,7 @@ fn table(
                     truth_csv: None,
                     bus,
                     heading_hold: false,
+                    yaw_trim_deg_per_m: None,
                     kill: Vec::new(),
                     randomize: None,
                     substeps: None,
@@ -645,6 +665,30 @@ mod tests {
                 "{:?}",
                 gait.args
             );
+        }
+    }
+
+    #[test]
+    fn a_yaw_trim_goes_to_the_gait_alone_and_a_bad_one_is_refused_before_any_start() {
+        let p = plan(
+            &run_args(&["--yaw-trim-deg-per-m", "-1.5"]),
+            Path::new("/tmp/link"),
+        )
+        .unwrap();
+        for s in &p.services {
+            let has = s
+                .args
+                .windows(2)
+                .any(|w| w == ["--yaw-trim-deg-per-m", "-1.5"]);
+            assert_eq!(has, s.name == "gait", "{}: {:?}", s.name, s.args);
+        }
+        for bad in ["nan", "10.5", "-inf"] {
+            let err = plan(
+                &run_args(&["--yaw-trim-deg-per-m", bad]),
+                Path::new("/tmp/link"),
+            )
+            .unwrap_err();
+            assert!(err.contains("--yaw-trim-deg-per-m"), "{err}");
         }
     }
 }

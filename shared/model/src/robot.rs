@@ -25,6 +25,9 @@ pub struct RobotModel {
     pub links: Links,
     pub joint_limits: JointLimits,
     pub stance: Stance,
+    /// Optional in a robot file: no trim.
+    #[serde(default)]
+    pub trim: Trim,
     pub servo: ServoParams,
     pub legs: Vec<LegMount>,
 }
@@ -74,6 +77,49 @@ pub struct Stance {
     pub foot_reach_m: f64,
     /// Height of the coxa plane above the feet.
     pub body_height_m: f64,
+}
+
+/// The most `trim.yaw_deg_per_m` may ask: about what servos off by 10
+/// units (3 deg) would turn, far past a hand calibration's error.
+pub const MAX_YAW_TRIM_DEG_PER_M: f64 = 10.0;
+
+/// A correction the operator sets after watching the robot walk.
+///
+/// A coxa off by a few units turns its foot's stance path by as much, and
+/// a robot whose servos are off by up to 3 units (a zero pose set by hand)
+/// turns 0.2-2.5 deg per metre walking straight (randomised flat worlds
+/// 1-8 of the benchmark). Leg odometry reads the joints through the same
+/// calibration and cannot see it; a person watching can.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Trim {
+    /// Turn added per metre walked, degrees, counter-clockwise (left)
+    /// positive: a robot that pulls 1.5 deg/m to the right wants 1.5.
+    #[serde(default)]
+    pub yaw_deg_per_m: f64,
+}
+
+impl Trim {
+    /// The trim in radians per metre walked.
+    pub fn yaw_rad_per_m(&self) -> f64 {
+        self.yaw_deg_per_m.to_radians()
+    }
+
+    /// Finite and within `MAX_YAW_TRIM_DEG_PER_M` either way.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        config::finite("trim.yaw_deg_per_m", self.yaw_deg_per_m)?;
+        if self.yaw_deg_per_m.abs() > MAX_YAW_TRIM_DEG_PER_M {
+            return Err(Invalid::new(
+                "trim.yaw_deg_per_m",
+                format!(
+                    "must be within +-{MAX_YAW_TRIM_DEG_PER_M} deg/m (a robot that turns more \
+                     wants calibrating: hexapod-bus calibrate), got {}",
+                    self.yaw_deg_per_m
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -176,6 +222,7 @@ impl RobotModel {
         }
         config::positive("stance.foot_reach_m", self.stance.foot_reach_m)?;
         config::positive("stance.body_height_m", self.stance.body_height_m)?;
+        self.trim.validate()?;
         self.servo.validate()?;
         if self.legs.len() != NUM_LEGS {
             return Err(Invalid::new(
@@ -402,6 +449,22 @@ mod tests {
             RobotModel::from_toml_overrides("heavy.toml", "[body]\nmass_kg = 2.5\n").unwrap();
         assert_eq!(robot.body.mass_kg, 2.5);
         assert_eq!(robot.body.size_m, RobotModel::default().body.size_m);
+    }
+
+    #[test]
+    fn a_yaw_trim_is_read_from_the_robot_file_and_bounded() {
+        assert_eq!(RobotModel::default().trim.yaw_deg_per_m, 0.0);
+        let trimmed =
+            RobotModel::from_toml_overrides("t.toml", "[trim]\nyaw_deg_per_m = -1.5\n").unwrap();
+        assert_eq!(trimmed.trim.yaw_deg_per_m, -1.5);
+        assert!((trimmed.trim.yaw_rad_per_m() + 1.5f64.to_radians()).abs() < 1e-15);
+        for bad in ["nan", "10.5", "-11.0"] {
+            let text = format!("[trim]\nyaw_deg_per_m = {bad}\n");
+            let err = RobotModel::from_toml_overrides("t.toml", &text).unwrap_err();
+            assert!(err.to_string().contains("trim.yaw_deg_per_m"), "{err}");
+        }
+        let err = RobotModel::from_toml_overrides("t.toml", "[trim]\nyaw = 1.0\n").unwrap_err();
+        assert!(err.to_string().contains("yaw"), "{err}");
     }
 
     #[test]

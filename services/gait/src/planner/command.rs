@@ -75,6 +75,16 @@ impl CycleMotion {
     }
 }
 
+/// `motion` with the trim's turn for its travel added: a turn like any
+/// commanded one, so the swing aims, the body shifts and heading hold's
+/// target all have it.
+fn trimmed(motion: CycleMotion, yaw_trim_rad_per_m: f64) -> CycleMotion {
+    CycleMotion {
+        turn_rad: motion.turn_rad + yaw_trim_rad_per_m * motion.step_m.norm(),
+        ..motion
+    }
+}
+
 /// The commands received and what is in force.
 #[derive(Debug, Clone)]
 pub struct Steering {
@@ -92,6 +102,9 @@ pub struct Steering {
     boundary_tick: Option<u64>,
     /// The tick being planned.
     pub(super) now_tick: u64,
+    /// Turn added per metre of the body's travel (the robot file's
+    /// `trim.yaw_deg_per_m`, see `hexapod_model::robot::Trim`).
+    yaw_trim_rad_per_m: f64,
 }
 
 /// Sitting, the lowest foot is this far below the coxa plane: the 4 cm
@@ -103,11 +116,14 @@ const SIT_FOOT_DEPTH_M: f64 = 0.05;
 const STEP_TIME_SMOOTHING: f64 = 0.3;
 
 impl Steering {
-    pub fn new(stride_m: f64, nominal_step_ticks: f64) -> Self {
-        let motion = CycleMotion {
-            step_m: Vector2::new(stride_m, 0.0),
-            turn_rad: 0.0,
-        };
+    pub fn new(stride_m: f64, nominal_step_ticks: f64, yaw_trim_rad_per_m: f64) -> Self {
+        let motion = trimmed(
+            CycleMotion {
+                step_m: Vector2::new(stride_m, 0.0),
+                turn_rad: 0.0,
+            },
+            yaw_trim_rad_per_m,
+        );
         let cycle_s = nominal_step_ticks * TICK_S * NUM_LEGS as f64;
         Self {
             latest: None,
@@ -117,6 +133,7 @@ impl Steering {
             step_ticks: nominal_step_ticks,
             boundary_tick: None,
             now_tick: 0,
+            yaw_trim_rad_per_m,
         }
     }
 
@@ -198,7 +215,8 @@ impl Planner {
             step_m: Vector2::new(f64::from(command.vx_m_s), f64::from(command.vy_m_s)) * cycle_s,
             turn_rad: f64::from(command.yaw_rate_rad_s) * cycle_s,
         };
-        let motion = wanted.within_reach(&self.stance, self.config.stride_m);
+        let motion = trimmed(wanted, self.steering.yaw_trim_rad_per_m)
+            .within_reach(&self.stance, self.config.stride_m);
         self.steering.motion = motion;
         self.steering.velocity = (
             motion.step_m.x / cycle_s,
@@ -356,6 +374,51 @@ mod tests {
             turn_rad: 0.0,
         };
         assert_eq!(straight.within_reach(&stance(&p), 0.09), straight);
+    }
+
+    /// A planner whose robot file asks for a trim of `deg_per_m`.
+    fn trimmed_planner(deg_per_m: f64) -> Planner {
+        let mut robot = RobotModel::default();
+        robot.trim.yaw_deg_per_m = deg_per_m;
+        Planner::new(robot, GaitConfig::new(GaitKind::Adaptive))
+    }
+
+    #[test]
+    fn a_trim_turns_the_default_walk_by_its_rate_times_the_stride() {
+        // 2 deg/m over a 9 cm stride: 0.18 deg a cycle, 0.03 deg a step.
+        let p = trimmed_planner(2.0);
+        let m = p.steering.motion;
+        assert_eq!(m.step_m, Vector2::new(p.config.stride_m, 0.0));
+        assert!((m.turn_rad - 0.18f64.to_radians()).abs() < 1e-12);
+        assert!((m.step_rotation().angle() - 0.03f64.to_radians()).abs() < 1e-12);
+        // Counter-clockwise for a positive trim; none without one.
+        assert!(m.step_rotation().axis().unwrap().z > 0.0);
+        assert_eq!(planner().steering.motion.turn_rad, 0.0);
+    }
+
+    #[test]
+    fn a_trim_adds_to_a_commanded_turn_for_the_travel_and_not_to_a_turn_in_place() {
+        let mut p = trimmed_planner(-1.5);
+        p.steering
+            .receive(WalkCommand::walk(1, 0.003, 0.004, 0.01).unwrap());
+        assert!(p.at_step_boundary().is_none());
+        let cycle_s = p.steering.cycle_s();
+        // 5 mm/s over the cycle, within reach: -1.5 deg per metre of it.
+        let travel_m = 0.005 * cycle_s;
+        let m = p.steering.motion;
+        assert!((m.step_m.norm() - travel_m).abs() < 1e-9);
+        let expected = 0.01 * cycle_s - 1.5f64.to_radians() * travel_m;
+        // (The command carries f32: 0.01 rad/s is 2e-10 off.)
+        assert!(
+            (m.turn_rad - expected).abs() < 1e-7,
+            "{} vs {expected}",
+            m.turn_rad
+        );
+        // Turning on the spot travels nowhere: the trim adds nothing.
+        p.steering
+            .receive(WalkCommand::walk(2, 0.0, 0.0, 0.01).unwrap());
+        assert!(p.at_step_boundary().is_none());
+        assert!((p.steering.motion.turn_rad - 0.01 * p.steering.cycle_s()).abs() < 1e-7);
     }
 
     #[test]

@@ -384,6 +384,7 @@ pub struct Planner {
 impl Planner {
     pub fn new(robot: RobotModel, config: GaitConfig) -> Self {
         let stance = std::array::from_fn(|i| robot.stance_foot(LegId::ALL[i]));
+        let yaw_trim_rad_per_m = robot.trim.yaw_rad_per_m();
         Self {
             robot,
             config,
@@ -414,7 +415,11 @@ impl Planner {
             reliefs_since_step: [0; NUM_LEGS],
             ground_lead_m: [0.0; NUM_LEGS],
             suspected_since_lift: [false; NUM_LEGS],
-            steering: command::Steering::new(config.stride_m, config.nominal_step_ticks()),
+            steering: command::Steering::new(
+                config.stride_m,
+                config.nominal_step_ticks(),
+                yaw_trim_rad_per_m,
+            ),
             odometry: heading::Odometry::new(false),
             stance_load: stance_load::StanceLoad::default(),
             load_evening: load_evening::LoadEvening::default(),
