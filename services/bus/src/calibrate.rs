@@ -11,7 +11,7 @@ use hexapod_dynamixel::control_table as reg;
 use hexapod_dynamixel::protocol::{BROADCAST_ID, Instruction};
 use hexapod_model::kinematics::JointKind;
 use hexapod_model::legs::{NUM_JOINTS, joint_of_index};
-use hexapod_model::robot::RobotModel;
+use hexapod_model::robot::{RobotModel, Trim};
 use std::io::{BufRead, Write};
 use std::path::Path;
 use std::time::Duration;
@@ -59,6 +59,16 @@ pub fn run(base: &RobotModel, options: &Options, input: &mut impl BufRead) -> Re
     wait_for_enter(input, "the zero pose")?;
     let raw = read_positions(&mut link, base, timeout)?;
     let mut robot = base.clone();
+    // A trim corrected the old offsets' error, which the new ones replace:
+    // it starts again from none, to be set after a straight walk.
+    if robot.trim != Trim::default() {
+        say(&format!(
+            "note: the yaw trim of {} deg/m is reset to 0 (it corrected the old calibration): \
+             walk a straight metre and set [trim] again if it pulls to one side",
+            robot.trim.yaw_deg_per_m
+        ));
+        robot.trim = Trim::default();
+    }
     for (joint, &position) in raw.iter().enumerate() {
         let offset = i32::from(position) - 512;
         if offset.abs() > SUSPICIOUS_OFFSET_UNITS {

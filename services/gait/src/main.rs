@@ -118,11 +118,9 @@ fn worth_logging(event: &PlannerEvent, debug: bool) -> bool {
 fn run(args: &Args) -> Result<(), BoxError> {
     let mut robot = RobotModel::load_given(args.robot.as_deref())?;
     if let Some(trim) = args.yaw_trim_deg_per_m {
-        robot.trim.yaw_deg_per_m = trim;
-        robot
-            .trim
-            .validate()
+        hexapod_model::robot::Trim::validate_yaw(trim)
             .map_err(|e| format!("--yaw-trim-deg-per-m: {}", e.problem))?;
+        robot.trim.yaw_deg_per_m = trim;
     }
     let mut config = GaitConfig::new(args.gait);
     if let Some(stride) = args.stride_m {
@@ -158,9 +156,10 @@ fn run(args: &Args) -> Result<(), BoxError> {
     let mut target: Option<BodyTarget> = None;
     let debug = std::env::var_os("HEXAPOD_DEBUG").is_some();
     eprintln!(
-        "hexapod-gait: {} gait, stride {} m, namespace {}",
+        "hexapod-gait: {} gait, stride {} m, yaw trim {} deg/m, namespace {}",
         config.kind,
         config.stride_m,
+        planner.robot().trim.yaw_deg_per_m,
         ipc.names.namespace()
     );
     TickLoop::new(&ipc, Process::Gait)?.run(&states, |arrival| {

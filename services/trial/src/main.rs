@@ -313,11 +313,8 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
     if let Some(trim) = args.yaw_trim_deg_per_m {
         // Refused before any process starts (the gait would refuse it too,
         // and crash at each restart).
-        hexapod_model::robot::Trim {
-            yaw_deg_per_m: trim,
-        }
-        .validate()
-        .map_err(|e| format!("--yaw-trim-deg-per-m: {}", e.problem))?;
+        hexapod_model::robot::Trim::validate_yaw(trim)
+            .map_err(|e| format!("--yaw-trim-deg-per-m: {}", e.problem))?;
         for service in plan.services.iter_mut().filter(|s| s.name == "gait") {
             service
                 .args

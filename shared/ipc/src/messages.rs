@@ -532,7 +532,8 @@ pub struct WalkStatus {
     /// straight ahead at the default pace).
     pub command_seq: u64,
     /// The velocity in force since the last step boundary, after scaling
-    /// to the legs' reach (body frame).
+    /// to the legs' reach (body frame); its yaw rate includes the robot
+    /// file's yaw trim.
     pub commanded_vx_m_s: f32,
     pub commanded_vy_m_s: f32,
     pub commanded_yaw_rate_rad_s: f32,
@@ -541,7 +542,8 @@ pub struct WalkStatus {
     pub achieved_vx_m_s: f32,
     pub achieved_vy_m_s: f32,
     pub achieved_yaw_rate_rad_s: f32,
-    /// Heading the gait holds (the commanded yaw rate integrated), and its
+    /// Heading the gait holds (the commanded yaw rate, trim included,
+    /// integrated), and its
     /// estimate of the heading from leg odometry, since start.
     pub target_heading_rad: f32,
     pub estimated_heading_rad: f32,

@@ -79,8 +79,9 @@ pub struct Stance {
     pub body_height_m: f64,
 }
 
-/// The most `trim.yaw_deg_per_m` may ask: about what servos off by 10
-/// units (3 deg) would turn, far past a hand calibration's error.
+/// The most `trim.yaw_deg_per_m` may ask: a little under what servos off
+/// by 10 units (3 deg) could turn at worst, far past a hand calibration's
+/// error.
 pub const MAX_YAW_TRIM_DEG_PER_M: f64 = 10.0;
 
 /// A correction the operator sets after watching the robot walk.
@@ -93,8 +94,9 @@ pub const MAX_YAW_TRIM_DEG_PER_M: f64 = 10.0;
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Trim {
-    /// Turn added per metre walked, degrees, counter-clockwise (left)
-    /// positive: a robot that pulls 1.5 deg/m to the right wants 1.5.
+    /// Turn added per metre walked forward (backwards the other way),
+    /// degrees, counter-clockwise (left) positive: a robot that pulls
+    /// 1.5 deg/m to the right wants 1.5.
     #[serde(default)]
     pub yaw_deg_per_m: f64,
 }
@@ -107,14 +109,18 @@ impl Trim {
 
     /// Finite and within `MAX_YAW_TRIM_DEG_PER_M` either way.
     pub fn validate(&self) -> Result<(), Invalid> {
-        config::finite("trim.yaw_deg_per_m", self.yaw_deg_per_m)?;
-        if self.yaw_deg_per_m.abs() > MAX_YAW_TRIM_DEG_PER_M {
+        Self::validate_yaw(self.yaw_deg_per_m)
+    }
+
+    /// `validate` for a yaw trim given on its own (a command line's).
+    pub fn validate_yaw(yaw_deg_per_m: f64) -> Result<(), Invalid> {
+        config::finite("trim.yaw_deg_per_m", yaw_deg_per_m)?;
+        if yaw_deg_per_m.abs() > MAX_YAW_TRIM_DEG_PER_M {
             return Err(Invalid::new(
                 "trim.yaw_deg_per_m",
                 format!(
                     "must be within +-{MAX_YAW_TRIM_DEG_PER_M} deg/m (a robot that turns more \
-                     wants calibrating: hexapod-bus calibrate), got {}",
-                    self.yaw_deg_per_m
+                     wants calibrating: hexapod-bus calibrate), got {yaw_deg_per_m}"
                 ),
             ));
         }

@@ -68,19 +68,18 @@ impl CycleMotion {
         }
         scaled
     }
-
-    /// The body's rotation in one step (a sixth of the cycle's turn).
-    pub fn step_rotation(&self) -> UnitQuaternion<f64> {
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.turn_rad / NUM_LEGS as f64)
-    }
 }
 
-/// `motion` with the trim's turn for its travel added: a turn like any
-/// commanded one, so the swing aims, the body shifts and heading hold's
-/// target all have it.
+/// `motion` with the trim's turn for its forward travel added: a turn
+/// like any commanded one, so the swing aims, the body shifts and heading
+/// hold's target all have it. Forward and signed: a coxa off its
+/// calibration turns its foot's stance path, and the turn that gives the
+/// body follows the path's direction (backwards the other way); sideways
+/// travel turns the body by another amount, which no straight walk
+/// measures.
 fn trimmed(motion: CycleMotion, yaw_trim_rad_per_m: f64) -> CycleMotion {
     CycleMotion {
-        turn_rad: motion.turn_rad + yaw_trim_rad_per_m * motion.step_m.norm(),
+        turn_rad: motion.turn_rad + yaw_trim_rad_per_m * motion.step_m.x,
         ..motion
     }
 }
@@ -129,7 +128,9 @@ impl Steering {
             latest: None,
             in_force: None,
             motion,
-            velocity: (stride_m / cycle_s, 0.0, 0.0),
+            // (The planner keeps this motion within the legs' reach and
+            // sets the velocity from what remains.)
+            velocity: (stride_m / cycle_s, 0.0, motion.turn_rad / cycle_s),
             step_ticks: nominal_step_ticks,
             boundary_tick: None,
             now_tick: 0,
@@ -279,10 +280,18 @@ impl Planner {
         }
     }
 
-    /// The body's turn in this step: a sixth of the cycle's turn.
-    /// With heading hold, plus its correction.
+    /// The body's turn in this step: its group's share of the cycle's
+    /// turn (a sixth for the pentapod, a third for the ripple, half for
+    /// the tripod, as the open-loop gaits' shifts take it). With heading
+    /// hold, plus its correction.
     pub(super) fn step_turn(&self) -> UnitQuaternion<f64> {
-        self.steering.motion.step_rotation() * self.heading_correction()
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.step_turn_rad())
+            * self.heading_correction()
+    }
+
+    /// The commanded part of `step_turn`, radians.
+    pub(super) fn step_turn_rad(&self) -> f64 {
+        self.steering.motion.turn_rad / self.pattern.groups().len() as f64
     }
 
     /// What the walk commands come to this tick, for the operator.
@@ -350,8 +359,23 @@ mod tests {
         assert!((aim.x - (0.2 * c - 0.15 * s)).abs() < 1e-12);
         assert!((aim.y - (0.2 * s + 0.15 * c)).abs() < 1e-12);
         assert!((aim.z + 0.1).abs() < 1e-12);
-        // One step turns the body by a sixth of it.
-        assert!((m.step_rotation().angle() - 0.2 / 6.0).abs() < 1e-12);
+        // Each group's step turns the body by its share of it: the
+        // pentapod's six a cycle a sixth, the ripple's three a third, the
+        // tripod's two half (each foot lands half the cycle's turn ahead
+        // and must end it as far behind).
+        for (kind, share) in [
+            (GaitKind::Adaptive, 6.0),
+            (GaitKind::Ripple, 3.0),
+            (GaitKind::Tripod, 2.0),
+        ] {
+            let mut p = Planner::new(RobotModel::default(), GaitConfig::new(kind));
+            p.steering.motion = m;
+            assert!((p.step_turn_rad() - 0.2 / share).abs() < 1e-12, "{kind:?}");
+            assert!(
+                (p.step_turn().angle() - 0.2 / share).abs() < 1e-12,
+                "{kind:?}"
+            );
+        }
     }
 
     #[test]
@@ -385,15 +409,48 @@ mod tests {
 
     #[test]
     fn a_trim_turns_the_default_walk_by_its_rate_times_the_stride() {
-        // 2 deg/m over a 9 cm stride: 0.18 deg a cycle, 0.03 deg a step.
+        // 2 deg/m over a 9 cm stride: 0.18 deg a cycle, 0.03 deg a step,
+        // the stride scaled down 0.9 % so that the turning feet stay within
+        // their reach.
         let p = trimmed_planner(2.0);
         let m = p.steering.motion;
-        assert_eq!(m.step_m, Vector2::new(p.config.stride_m, 0.0));
-        assert!((m.turn_rad - 0.18f64.to_radians()).abs() < 1e-12);
-        assert!((m.step_rotation().angle() - 0.03f64.to_radians()).abs() < 1e-12);
-        // Counter-clockwise for a positive trim; none without one.
-        assert!(m.step_rotation().axis().unwrap().z > 0.0);
-        assert_eq!(planner().steering.motion.turn_rad, 0.0);
+        assert_eq!(m.step_m.y, 0.0);
+        let stride = p.config.stride_m;
+        assert!(
+            m.step_m.x < stride && m.step_m.x > 0.99 * stride,
+            "{}",
+            m.step_m.x
+        );
+        assert!((m.turn_rad - 2f64.to_radians() * m.step_m.x).abs() < 1e-12);
+        assert!(m.longest_foot_travel_m(&p.stance) <= stride + 1e-9);
+        assert!((p.step_turn_rad() - m.turn_rad / 6.0).abs() < 1e-15);
+        assert!((p.step_turn_rad() - 0.03f64.to_radians()).abs() < 0.01 * 0.03f64.to_radians());
+        // Counter-clockwise for a positive trim, and reported with the
+        // velocity in force; none without one, the stride whole.
+        assert!(p.step_turn_rad() > 0.0);
+        assert!((p.steering.velocity.2 - m.turn_rad / p.steering.cycle_s()).abs() < 1e-15);
+        let untrimmed = planner();
+        assert_eq!(untrimmed.steering.motion.turn_rad, 0.0);
+        assert_eq!(untrimmed.steering.motion.step_m.x, stride);
+        assert_eq!(untrimmed.steering.velocity.2, 0.0);
+    }
+
+    #[test]
+    fn a_trim_follows_the_forward_travel_backwards_and_leaves_sideways_steps_alone() {
+        let mut p = trimmed_planner(2.0);
+        p.steering
+            .receive(WalkCommand::walk(1, -0.005, 0.0, 0.0).unwrap());
+        assert!(p.at_step_boundary().is_none());
+        let m = p.steering.motion;
+        assert!(m.step_m.x < 0.0);
+        // Backwards the calibration turns the body the other way: so does
+        // the trim.
+        assert!((m.turn_rad - 2f64.to_radians() * m.step_m.x).abs() < 1e-12);
+        assert!(m.turn_rad < 0.0);
+        p.steering
+            .receive(WalkCommand::walk(2, 0.0, 0.005, 0.0).unwrap());
+        assert!(p.at_step_boundary().is_none());
+        assert_eq!(p.steering.motion.turn_rad, 0.0);
     }
 
     #[test]
@@ -403,11 +460,12 @@ mod tests {
             .receive(WalkCommand::walk(1, 0.003, 0.004, 0.01).unwrap());
         assert!(p.at_step_boundary().is_none());
         let cycle_s = p.steering.cycle_s();
-        // 5 mm/s over the cycle, within reach: -1.5 deg per metre of it.
+        // 5 mm/s over the cycle, within reach: -1.5 deg per metre of its
+        // forward part.
         let travel_m = 0.005 * cycle_s;
         let m = p.steering.motion;
         assert!((m.step_m.norm() - travel_m).abs() < 1e-9);
-        let expected = 0.01 * cycle_s - 1.5f64.to_radians() * travel_m;
+        let expected = 0.01 * cycle_s - 1.5f64.to_radians() * 0.003 * cycle_s;
         // (The command carries f32: 0.01 rad/s is 2e-10 off.)
         assert!(
             (m.turn_rad - expected).abs() < 1e-7,

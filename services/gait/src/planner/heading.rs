@@ -172,7 +172,7 @@ impl Planner {
             tick: state.tick,
             feet,
         };
-        let planned_turn = self.steering.motion.turn_rad / NUM_LEGS as f64;
+        let planned_turn = self.step_turn_rad();
         if let Some(previous) = self.odometry.last.replace(snapshot.clone()) {
             self.odometry_update(&previous, &snapshot, planned_turn);
         }
