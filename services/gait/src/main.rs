@@ -281,7 +281,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
         Ok(())
     })?;
     eprintln!(
-        "hexapod-gait: stopped after {} leg cycles ({} unreachable foot targets refused, {} body shifts cut short, {} ticks a lowering leg held for want of a contact state, {} held on a suspect contact, {} feet seen slipping; {} standing feet pressed until loaded, {} presses given up, {} moves evening the standing feet's loads; heading estimated {:.2} deg, held to {:.2} deg)",
+        "hexapod-gait: stopped after {} leg cycles ({} unreachable foot targets refused, {} body shifts cut short, {} ticks a lowering leg held for want of a contact state, {} held on a suspect contact, {} feet seen slipping; {} standing feet pressed until loaded, {} presses given up, {} middle feet pressed before the one across lifted, {} moves evening the standing feet's loads; heading estimated {:.2} deg, held to {:.2} deg)",
         planner.steps(),
         planner.unreachable,
         planner.clipped_shifts,
@@ -290,6 +290,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
         planner.odometry.slips,
         planner.stance_presses().0,
         planner.stance_presses().1,
+        planner.pre_presses(),
         planner.load_evening_moves(),
         planner.odometry.estimated_heading_rad.to_degrees(),
         planner.odometry.target_heading_rad.to_degrees()

@@ -462,6 +462,12 @@ impl Planner {
         (self.stance_load.presses, self.stance_load.presses_given_up)
     }
 
+    /// Middle feet pressed as the middle leg across lifted (see
+    /// `stance_load::pre_press_across`).
+    pub fn pre_presses(&self) -> u64 {
+        self.stance_load.pre_presses
+    }
+
     /// Standing feet moved towards their share of the load (see
     /// `load_evening`).
     pub fn load_evening_moves(&self) -> u64 {
@@ -655,6 +661,7 @@ impl Planner {
         self.suspected_since_lift = [false; NUM_LEGS];
         self.liftoff = self.feet;
         self.new_swing_for_stance_load();
+        self.pre_press_across(carry.as_mut());
         self.new_swing_for_load_evening();
         // A new lift: a wait cut short by a rest or a stop counts no more.
         self.lift_wait_ticks = 0;

@@ -36,8 +36,8 @@
 //! again later. The leveller fits its plane through the pressed footholds
 //! after the next landing.
 
-use super::pattern::members;
-use super::{Planner, PlannerEvent, Stage};
+use super::pattern::{Pattern, members};
+use super::{CarriedShift, Planner, PlannerEvent, Stage};
 use hexapod_ipc::messages::{ContactCalibration, ServoState};
 use hexapod_model::kinematics::JointKind;
 use hexapod_model::legs::{LegId, NUM_LEGS, joint_index};
@@ -65,6 +65,10 @@ pub(super) const PRESS_STEP_M: f64 = 0.001;
 /// a hole), and pressing on would only tip the body.
 pub(super) const MAX_PRESS_M: f64 = 0.01;
 
+/// How far the middle foot across from a lifting middle leg is pressed
+/// as the lift begins (see `pre_press_across`).
+pub(super) const PRE_PRESS_M: f64 = 0.002;
+
 /// Whose load is being watched, and how far each foot has been pressed.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub(super) struct StanceLoad {
@@ -85,6 +89,8 @@ pub(super) struct StanceLoad {
     /// or out of reach (for the log).
     pub presses: u64,
     pub presses_given_up: u64,
+    /// Middle feet pressed as the one across lifted (`pre_press_across`).
+    pub pre_presses: u64,
 }
 
 impl Planner {
@@ -289,6 +295,55 @@ impl Planner {
         within
     }
 
+    /// The pentapod's lone middle leg about to lift: the middle foot across
+    /// from it goes `PRE_PRESS_M` down first, in the feet a carried shift
+    /// holds too. A rigid body on five equal springs hands the lifted
+    /// load on as a plane over the feet that carries it at the lifted
+    /// foot: for RM's lift LM gets -0.18 of it, LF and LR about nothing,
+    /// RF and RR 0.60 each. And the middle feet stand lightest, under
+    /// their share (the stand check: 2.2 N against 3.7 for the corners):
+    /// over ten flat worlds the most common foot to let go below five feet
+    /// was the middle one across from a middle leg's lift (191 of 518
+    /// ticks), in the first ticks of it, before a reading shows it light
+    /// at two reads a tick. Pressed before, it stays down. Randomised
+    /// worlds 1-20 at 2 reads (the N=20 benchmark's): on flat ground the
+    /// trials that kept five feet throughout went from 2 to 6, ticks below
+    /// five feet 3.5 -> 2.2 %, at the same median speed; fewer such ticks
+    /// on every other terrain too, and no more trials over half of stall
+    /// (but one rough world now has a moment on two feet). Pressing every foot
+    /// the lift unloads by its share instead (up to 3 mm): on flat ground
+    /// 1 trial on five feet throughout, and on the blocks a landing at
+    /// 0.77 of stall.
+    pub(super) fn pre_press_across(&mut self, carry: Option<&mut CarriedShift>) {
+        if self.pattern != Pattern::Pentapod || !self.senses() || self.to_stance.is_some() {
+            return;
+        }
+        let mut lifting = members(&self.swing);
+        let across = match (lifting.next(), lifting.next()) {
+            (Some(LegId::LM), None) => LegId::RM,
+            (Some(LegId::RM), None) => LegId::LM,
+            _ => return,
+        };
+        let i = across.index();
+        let next = self.feet[i] - Vector3::new(0.0, 0.0, PRE_PRESS_M);
+        let floor = self.stance[i].z - self.config.max_depth_m;
+        let within = self.stance_load.pressed_m[i] + PRE_PRESS_M <= MAX_PRESS_M + 1e-9
+            && next.z >= floor
+            && self.robot.leg_geometry(across).inverse(&next).is_ok();
+        if !within {
+            return;
+        }
+        self.feet[i] = next;
+        if let Some(c) = carry {
+            c.feet[i].z -= PRE_PRESS_M;
+        }
+        self.stance_load.pressed_m[i] += PRE_PRESS_M;
+        // Its goal moved while it stood: leg odometry leaves it out of
+        // this step's fit, as a pressed foot.
+        self.odometry.pressed_mask |= 1 << i;
+        self.stance_load.pre_presses += 1;
+    }
+
     /// A new swing: every standing femur gets its turn again.
     pub(super) fn new_swing_for_stance_load(&mut self) {
         self.stance_load.probed = [false; NUM_LEGS];
@@ -331,6 +386,60 @@ mod tests {
         let mut s = femurs_read_at(p, p.stance_load.pressed_at_tick + 1, errors);
         s.command_tick = s.tick - 1;
         s
+    }
+
+    /// A planner of `kind` whose group `group_pos` has just begun to lift.
+    fn lifting(kind: GaitKind, group_pos: usize) -> Planner {
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(kind));
+        p.group_pos = group_pos;
+        p.stage = p.begin_up();
+        p
+    }
+
+    #[test]
+    fn a_lone_middle_leg_lifting_presses_the_middle_foot_across_first() {
+        let stance = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive)).feet;
+        // The pentapod's third group is LM, its sixth RM.
+        for (group_pos, across) in [(2, LegId::RM), (5, LegId::LM)] {
+            let p = lifting(GaitKind::Adaptive, group_pos);
+            for leg in LegId::ALL {
+                let i = leg.index();
+                let dz = stance[i].z - p.feet[i].z;
+                if leg == across {
+                    assert!((dz - PRE_PRESS_M).abs() < 1e-12, "{leg}: {dz}");
+                    assert!((p.stance_load.pressed_m[i] - PRE_PRESS_M).abs() < 1e-12);
+                    assert_ne!(p.odometry.pressed_mask & (1 << i), 0);
+                } else if !p.swing[i] {
+                    assert_eq!(dz, 0.0, "{leg}");
+                }
+            }
+            assert_eq!(p.pre_presses(), 1);
+            // Only the press is made: the foot is not held for readings.
+            assert_eq!(p.stance_load.pressing, None);
+        }
+    }
+
+    #[test]
+    fn corner_lifts_groups_open_loop_gaits_and_a_foot_out_of_press_room_are_not_pressed() {
+        // LF, a corner leg; the ripple's pair; the open-loop pentapod.
+        for (kind, group_pos) in [
+            (GaitKind::Adaptive, 0),
+            (GaitKind::Ripple, 1),
+            (GaitKind::Regular, 2),
+        ] {
+            let p = lifting(kind, group_pos);
+            assert_eq!(p.pre_presses(), 0, "{kind:?}");
+            assert_eq!(p.stance_load.pressed_m, [0.0; NUM_LEGS], "{kind:?}");
+        }
+        // RM already pressed 9 mm since its landing: 2 more would pass the
+        // centimetre a foot may be pressed.
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
+        p.stance_load.pressed_m[LegId::RM.index()] = 0.009;
+        let before = p.feet[LegId::RM.index()];
+        p.group_pos = 2;
+        p.stage = p.begin_up();
+        assert_eq!(p.feet[LegId::RM.index()], before);
+        assert_eq!(p.pre_presses(), 0);
     }
 
     #[test]
