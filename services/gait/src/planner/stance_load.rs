@@ -302,7 +302,7 @@ impl Planner {
     /// foot: for RM's lift LM gets -0.18 of it, LF and LR about nothing,
     /// RF and RR 0.60 each. And the middle feet stand lightest, under
     /// their share (the stand check: 2.2 N against 3.7 for the corners):
-    /// over ten flat worlds the most common foot to let go below five feet
+    /// over eleven flat worlds the most common foot to let go below five feet
     /// was the middle one across from a middle leg's lift (191 of 518
     /// ticks), in the first ticks of it, before a reading shows it light
     /// at two reads a tick. Pressed before, it stays down. Randomised
