@@ -442,12 +442,18 @@ fn calibrate_takes_the_offsets_from_the_pose_and_directions_from_a_file() {
     let ipc = Ipc::open("calib-test", ServiceNames::new(&ns).unwrap()).unwrap();
     let truths = ipc.input(&SIM_TRUTH).unwrap();
     let out = dir.join("calibrated.toml");
+    // The robot file calibrated from carries a yaw trim, which corrected
+    // its old offsets: the new file must start again from none.
+    let trimmed = dir.join("trimmed.toml");
+    std::fs::write(&trimmed, "[trim]\nyaw_deg_per_m = 1.5\n").unwrap();
     // The robot, limp, settles where it falls; that pose stands in for the
     // zero pose here (a test cannot pose it by hand): the offsets must be
     // the raw positions of that pose, joint by joint.
     let mut child = std::process::Command::new(common::binary("hexapod-bus"))
         .args([
             "calibrate",
+            "--robot",
+            trimmed.to_str().unwrap(),
             "--port",
             link.to_str().unwrap(),
             "--latency-timer-ms",
@@ -488,6 +494,11 @@ fn calibrate_takes_the_offsets_from_the_pose_and_directions_from_a_file() {
         "{stdout}"
     );
     let calibrated = RobotModel::load(&out).unwrap();
+    assert_eq!(calibrated.trim.yaw_deg_per_m, 0.0);
+    assert!(
+        stdout.contains("yaw trim of 1.5 deg/m is reset to 0"),
+        "{stdout}"
+    );
     let mounted_robot = RobotModel::load(&mounted).unwrap();
     for j in 0..NUM_JOINTS {
         let units = ax12::rad_to_units(f64::from(settled.joint_angle_rad[j]));
