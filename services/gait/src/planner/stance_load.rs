@@ -295,9 +295,10 @@ impl Planner {
         within
     }
 
-    /// The pentapod's lone middle leg about to lift: the middle foot across
-    /// from it goes `PRE_PRESS_M` down first, in the feet a carried shift
-    /// holds too. A rigid body on five equal springs hands the lifted
+    /// The pentapod's lone middle leg beginning its lift: the middle foot
+    /// across from it goes `PRE_PRESS_M` down with the lift's first tick
+    /// (a tick before it only where the lift does not carry a shift), in
+    /// the feet a carried shift holds too. A rigid body on five equal springs hands the lifted
     /// load on as a plane over the feet that carries it at the lifted
     /// foot: for RM's lift LM gets -0.18 of it, LF and LR about nothing,
     /// RF and RR 0.60 each. And the middle feet stand lightest, under
@@ -305,12 +306,17 @@ impl Planner {
     /// over eleven flat worlds the most common foot to let go below five feet
     /// was the middle one across from a middle leg's lift (191 of 518
     /// ticks), in the first ticks of it, before a reading shows it light
-    /// at two reads a tick. Pressed before, it stays down. Randomised
-    /// worlds 1-20 at 2 reads (the N=20 benchmark's): on flat ground the
-    /// trials that kept five feet throughout went from 2 to 6, ticks below
-    /// five feet 3.5 -> 2.2 %, at the same median speed; fewer such ticks
-    /// on every other terrain too, and no more trials over half of stall
-    /// (but one rough world now has a moment on two feet). Pressing every foot
+    /// at two reads a tick. Pressed as the lift begins, it stays down. The
+    /// N=20 benchmark at 2 reads against cdc5da8: on flat ground the trials
+    /// that kept five feet throughout went from 2 to 6, ticks below five
+    /// feet 3.5 -> 2.2 % at the same median speed (the nominal world 2.07
+    /// -> 2.04 cm/s); fewer such ticks on every other terrain but the turn
+    /// course (the same); trials over half of stall 8 -> 7 off flat ground;
+    /// the stairs' trials on two feet for a moment 8 -> 2, the blocks'
+    /// 12 -> 13, one rough world now; the heaviest landing 0.454 -> 0.499.
+    /// (A reading of this foot under the pressed goal that the femur has
+    /// not yet followed shows the press as load: it may be taken for
+    /// loaded and not read again this round. Not measured.) Pressing every foot
     /// the lift unloads by its share instead (up to 3 mm): on flat ground
     /// 1 trial on five feet throughout, and on the blocks a landing at
     /// 0.77 of stall.
