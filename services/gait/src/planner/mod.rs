@@ -1231,6 +1231,72 @@ mod tests {
     }
 
     #[test]
+    fn a_middle_leg_lifting_into_the_shift_carries_the_press_of_the_foot_across() {
+        // RR has landed; LM, next in the order, lifts into the shift.
+        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
+        p.group_pos = 1;
+        p.swing = set_of(&[LegId::RR]);
+        p.pending = set_of(&[LegId::RR]);
+        p.feet[LegId::RR.index()].x += 0.045;
+        let request = p.level_request(0);
+        p.stage = Stage::AwaitLevel {
+            request_id: request.request_id,
+            waited: 0,
+        };
+        let target = levelled_answer(request);
+        let mut alone = Planner::new(RobotModel::default(), p.config);
+        alone.group_pos = p.group_pos;
+        alone.swing = p.swing;
+        alone.pending = p.pending;
+        alone.feet = p.feet;
+        alone.stage = p.stage.clone();
+        // (Its RM without room for the press: the shift's own feet.)
+        alone.stance_load.pressed_m[LegId::RM.index()] = stance_load::MAX_PRESS_M;
+        let mut shift = alone.await_level(0, 1, 0, Some(&target), false);
+        while let Stage::Shift {
+            feet,
+            rotation,
+            origin,
+            ticks,
+            done,
+        } = shift.next.clone()
+        {
+            shift = alone.shift(&feet, rotation, origin, ticks, done);
+        }
+        assert_eq!(alone.pre_presses(), 0);
+        let mut step = p.await_level(0, 1, 0, Some(&target), true);
+        assert_eq!(p.swing, set_of(&[LegId::LM]));
+        assert_eq!(p.pre_presses(), 1);
+        let mut tick = 1;
+        while let Stage::Up {
+            from,
+            ticks,
+            done,
+            carry,
+        } = step.next.clone()
+        {
+            assert!(carry.is_some(), "the lift carries the shift");
+            step = p.up(tick, &from, ticks, done, carry);
+            tick += 1;
+            assert!(tick < 20);
+        }
+        // The shift held RM 2 mm deeper than the shift alone, all the way;
+        // the other standing feet where the shift alone puts them.
+        let rm = LegId::RM.index();
+        let lowered = alone.feet[rm] - Vector3::new(0.0, 0.0, stance_load::PRE_PRESS_M);
+        assert!(
+            (p.feet[rm] - lowered).norm() < 1e-9,
+            "{:?} vs {:?}",
+            p.feet[rm],
+            lowered
+        );
+        for leg in [LegId::LF, LegId::LR, LegId::RF, LegId::RR] {
+            let i = leg.index();
+            assert!((p.feet[i] - alone.feet[i]).norm() < 1e-9, "{leg}");
+        }
+    }
+
+    #[test]
     fn a_stop_wanted_at_the_boundary_shifts_the_body_first() {
         let (mut p, target) = landed_lf();
         p.steering
