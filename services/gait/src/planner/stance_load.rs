@@ -266,26 +266,38 @@ impl Planner {
         }
     }
 
-    /// Lowers `leg`'s foot a press step (true), or gives up on it.
-    fn press(&mut self, leg: LegId, tick: u64, steps: f64) -> bool {
+    /// Lowers standing `leg`'s foot `step_m` (true) if that keeps it within
+    /// its `MAX_PRESS_M` since landing, above the deepest a foot may go and
+    /// within reach; counts it against that centimetre and leaves the foot
+    /// out of this step's odometry fit (its goal moved while it stood).
+    /// A carried shift's held feet are the caller's to lower.
+    fn lower_standing_foot(&mut self, leg: LegId, step_m: f64) -> bool {
         let i = leg.index();
-        let foot = self.feet[i];
-        let room = MAX_PRESS_M - self.stance_load.pressed_m[i];
-        let step_m = (steps * PRESS_STEP_M).min(room.max(PRESS_STEP_M));
-        let next = foot - Vector3::new(0.0, 0.0, step_m);
+        let next = self.feet[i] - Vector3::new(0.0, 0.0, step_m);
         let floor = self.stance[i].z - self.config.max_depth_m;
         let within = self.stance_load.pressed_m[i] + step_m <= MAX_PRESS_M + 1e-9
             && next.z >= floor
             && self.robot.leg_geometry(leg).inverse(&next).is_ok();
         if within {
             self.feet[i] = next;
+            self.stance_load.pressed_m[i] += step_m;
+            self.odometry.pressed_mask |= 1 << i;
+        }
+        within
+    }
+
+    /// Lowers `leg`'s foot a press step (true), or gives up on it.
+    fn press(&mut self, leg: LegId, tick: u64, steps: f64) -> bool {
+        let i = leg.index();
+        let room = MAX_PRESS_M - self.stance_load.pressed_m[i];
+        let step_m = (steps * PRESS_STEP_M).min(room.max(PRESS_STEP_M));
+        let within = self.lower_standing_foot(leg, step_m);
+        if within {
             // Lifting, the standing feet follow the carried shift: the
             // press goes into the feet it holds in the world.
             if let Stage::Up { carry: Some(c), .. } = &mut self.stage {
                 c.feet[i].z -= step_m;
             }
-            self.stance_load.pressed_m[i] += step_m;
-            self.odometry.pressed_mask |= 1 << i;
             self.stance_load.pressing = Some(leg);
             self.stance_load.pressed_at_tick = tick;
         } else {
@@ -324,29 +336,22 @@ impl Planner {
         if self.pattern != Pattern::Pentapod || !self.senses() || self.to_stance.is_some() {
             return;
         }
-        let mut lifting = members(&self.swing);
-        let across = match (lifting.next(), lifting.next()) {
-            (Some(LegId::LM), None) => LegId::RM,
-            (Some(LegId::RM), None) => LegId::LM,
-            _ => return,
+        let across = {
+            let mut lifting = members(&self.swing);
+            match (lifting.next(), lifting.next()) {
+                (Some(LegId::LM), None) => LegId::RM,
+                (Some(LegId::RM), None) => LegId::LM,
+                _ => return,
+            }
         };
-        let i = across.index();
-        let next = self.feet[i] - Vector3::new(0.0, 0.0, PRE_PRESS_M);
-        let floor = self.stance[i].z - self.config.max_depth_m;
-        let within = self.stance_load.pressed_m[i] + PRE_PRESS_M <= MAX_PRESS_M + 1e-9
-            && next.z >= floor
-            && self.robot.leg_geometry(across).inverse(&next).is_ok();
-        if !within {
+        if !self.lower_standing_foot(across, PRE_PRESS_M) {
             return;
         }
-        self.feet[i] = next;
+        // (`press` finds the carried shift in the stage; this lift's stage
+        // is not made yet.)
         if let Some(c) = carry {
-            c.feet[i].z -= PRE_PRESS_M;
+            c.feet[across.index()].z -= PRE_PRESS_M;
         }
-        self.stance_load.pressed_m[i] += PRE_PRESS_M;
-        // Its goal moved while it stood: leg odometry leaves it out of
-        // this step's fit, as a pressed foot.
-        self.odometry.pressed_mask |= 1 << i;
         self.stance_load.pre_presses += 1;
     }
 
