@@ -115,27 +115,43 @@ const SIT_FOOT_DEPTH_M: f64 = 0.05;
 const STEP_TIME_SMOOTHING: f64 = 0.3;
 
 impl Steering {
-    pub fn new(stride_m: f64, nominal_step_ticks: f64, yaw_trim_rad_per_m: f64) -> Self {
-        let motion = trimmed(
-            CycleMotion {
-                step_m: Vector2::new(stride_m, 0.0),
-                turn_rad: 0.0,
-            },
-            yaw_trim_rad_per_m,
-        );
-        let cycle_s = nominal_step_ticks * TICK_S * NUM_LEGS as f64;
-        Self {
+    /// The default walk: `stride_m` straight ahead a cycle, with the trim's
+    /// turn, kept within the reach of the feet at `stance` as a commanded
+    /// walk is (a trimmed walk turns, and its feet travel further).
+    pub fn new(
+        stride_m: f64,
+        nominal_step_ticks: f64,
+        yaw_trim_rad_per_m: f64,
+        stance: &[Vector3<f64>; NUM_LEGS],
+    ) -> Self {
+        let straight = CycleMotion {
+            step_m: Vector2::new(stride_m, 0.0),
+            turn_rad: 0.0,
+        };
+        let mut steering = Self {
             latest: None,
             in_force: None,
-            motion,
-            // (The planner keeps this motion within the legs' reach and
-            // sets the velocity from what remains.)
-            velocity: (stride_m / cycle_s, 0.0, motion.turn_rad / cycle_s),
+            motion: straight,
+            velocity: (0.0, 0.0, 0.0),
             step_ticks: nominal_step_ticks,
             boundary_tick: None,
             now_tick: 0,
             yaw_trim_rad_per_m,
-        }
+        };
+        steering.set_motion(trimmed(straight, yaw_trim_rad_per_m).within_reach(stance, stride_m));
+        steering
+    }
+
+    /// Puts `motion` in force, and the velocity it stands for at the pace
+    /// of the last steps.
+    fn set_motion(&mut self, motion: CycleMotion) {
+        let cycle_s = self.cycle_s();
+        self.motion = motion;
+        self.velocity = (
+            motion.step_m.x / cycle_s,
+            motion.step_m.y / cycle_s,
+            motion.turn_rad / cycle_s,
+        );
     }
 
     /// A command received; one already applied (same `seq`) changes nothing.
@@ -218,12 +234,7 @@ impl Planner {
         };
         let motion = trimmed(wanted, self.steering.yaw_trim_rad_per_m)
             .within_reach(&self.stance, self.config.stride_m);
-        self.steering.motion = motion;
-        self.steering.velocity = (
-            motion.step_m.x / cycle_s,
-            motion.step_m.y / cycle_s,
-            motion.turn_rad / cycle_s,
-        );
+        self.steering.set_motion(motion);
     }
 
     /// Standing still, every foot down: a sit lowers the body

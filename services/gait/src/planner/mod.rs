@@ -385,7 +385,7 @@ impl Planner {
     pub fn new(robot: RobotModel, config: GaitConfig) -> Self {
         let stance = std::array::from_fn(|i| robot.stance_foot(LegId::ALL[i]));
         let yaw_trim_rad_per_m = robot.trim.yaw_rad_per_m();
-        let mut p = Self {
+        Self {
             robot,
             config,
             stance,
@@ -419,22 +419,12 @@ impl Planner {
                 config.stride_m,
                 config.nominal_step_ticks(),
                 yaw_trim_rad_per_m,
+                &stance,
             ),
             odometry: heading::Odometry::new(false),
             stance_load: stance_load::StanceLoad::default(),
             load_evening: load_evening::LoadEvening::default(),
-        };
-        // A trimmed default walk turns: its feet kept within their reach,
-        // as a commanded walk's are.
-        let motion = p.steering.motion.within_reach(&p.stance, p.config.stride_m);
-        let cycle_s = p.steering.cycle_s();
-        p.steering.motion = motion;
-        p.steering.velocity = (
-            motion.step_m.x / cycle_s,
-            motion.step_m.y / cycle_s,
-            motion.turn_rad / cycle_s,
-        );
-        p
+        }
     }
 
     /// The first of the swing legs (the only one of a pentapod).
