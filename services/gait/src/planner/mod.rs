@@ -1152,13 +1152,14 @@ mod tests {
         }
     }
 
-    /// A pentapod whose LF has just landed 4.5 cm ahead and asked the
-    /// leveller; its answer.
-    fn landed_lf() -> (Planner, BodyTarget) {
+    /// An adaptive planner whose `leg` (its group `group_pos`) has just
+    /// landed 4.5 cm ahead and asked the leveller, and the leveller's answer.
+    fn landed(leg: LegId, group_pos: usize) -> (Planner, BodyTarget) {
         let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
-        p.swing = set_of(&[LegId::LF]);
-        p.pending = set_of(&[LegId::LF]);
-        p.feet[LegId::LF.index()].x += 0.045;
+        p.group_pos = group_pos;
+        p.swing = set_of(&[leg]);
+        p.pending = set_of(&[leg]);
+        p.feet[leg.index()].x += 0.045;
         let request = p.level_request(0);
         p.stage = Stage::AwaitLevel {
             request_id: request.request_id,
@@ -1167,17 +1168,26 @@ mod tests {
         (p, levelled_answer(request))
     }
 
-    #[test]
-    fn the_next_pentapod_leg_lifts_while_the_standing_legs_shift_the_body() {
-        let (mut p, target) = landed_lf();
-        let before = p.feet;
-        // The same shift on its own, for comparison.
+    fn landed_lf() -> (Planner, BodyTarget) {
+        landed(LegId::LF, 0)
+    }
+
+    /// A copy of `p` (made ready by `prepare`) that makes the leveller's
+    /// `target` shift on its own, not carried into the next lift, to its
+    /// end: the feet the shift alone puts where.
+    fn shifted_alone(
+        p: &Planner,
+        target: &BodyTarget,
+        prepare: impl FnOnce(&mut Planner),
+    ) -> Planner {
         let mut alone = Planner::new(RobotModel::default(), p.config);
+        alone.group_pos = p.group_pos;
         alone.swing = p.swing;
         alone.pending = p.pending;
         alone.feet = p.feet;
         alone.stage = p.stage.clone();
-        let mut shift = alone.await_level(0, 1, 0, Some(&target), false);
+        prepare(&mut alone);
+        let mut shift = alone.await_level(0, 1, 0, Some(target), false);
         while let Stage::Shift {
             feet,
             rotation,
@@ -1188,12 +1198,14 @@ mod tests {
         {
             shift = alone.shift(&feet, rotation, origin, ticks, done);
         }
-        let mut step = p.await_level(0, 1, 0, Some(&target), true);
-        // LF stands again; RR, next in the order, lifts on the same tick.
-        assert_eq!(p.steps(), 1);
-        assert_eq!(p.swing, set_of(&[LegId::RR]));
-        let rr = LegId::RR.index();
+        alone
+    }
+
+    /// Runs `step`'s lift to its end; whether every tick of it carried a
+    /// shift.
+    fn run_lift(p: &mut Planner, mut step: Step) -> (Step, bool) {
         let mut tick = 1;
+        let mut carried = true;
         while let Stage::Up {
             from,
             ticks,
@@ -1201,10 +1213,26 @@ mod tests {
             carry,
         } = step.next.clone()
         {
+            carried &= carry.is_some();
             step = p.up(tick, &from, ticks, done, carry);
             tick += 1;
             assert!(tick < 20);
         }
+        (step, carried)
+    }
+
+    #[test]
+    fn the_next_pentapod_leg_lifts_while_the_standing_legs_shift_the_body() {
+        let (mut p, target) = landed_lf();
+        let before = p.feet;
+        // The same shift on its own, for comparison.
+        let alone = shifted_alone(&p, &target, |_| {});
+        let step = p.await_level(0, 1, 0, Some(&target), true);
+        // LF stands again; RR, next in the order, lifts on the same tick.
+        assert_eq!(p.steps(), 1);
+        assert_eq!(p.swing, set_of(&[LegId::RR]));
+        let rr = LegId::RR.index();
+        let (step, _) = run_lift(&mut p, step);
         assert!(matches!(
             step.next,
             Stage::Forward { .. } | Stage::Down { .. }
@@ -1223,53 +1251,17 @@ mod tests {
     #[test]
     fn a_middle_leg_lifting_into_the_shift_carries_the_press_of_the_foot_across() {
         // RR has landed; LM, next in the order, lifts into the shift.
-        let mut p = Planner::new(RobotModel::default(), GaitConfig::new(GaitKind::Adaptive));
-        p.group_pos = 1;
-        p.swing = set_of(&[LegId::RR]);
-        p.pending = set_of(&[LegId::RR]);
-        p.feet[LegId::RR.index()].x += 0.045;
-        let request = p.level_request(0);
-        p.stage = Stage::AwaitLevel {
-            request_id: request.request_id,
-            waited: 0,
-        };
-        let target = levelled_answer(request);
-        let mut alone = Planner::new(RobotModel::default(), p.config);
-        alone.group_pos = p.group_pos;
-        alone.swing = p.swing;
-        alone.pending = p.pending;
-        alone.feet = p.feet;
-        alone.stage = p.stage.clone();
+        let (mut p, target) = landed(LegId::RR, 1);
         // (Its RM without room for the press: the shift's own feet.)
-        alone.stance_load.pressed_m[LegId::RM.index()] = stance_load::MAX_PRESS_M;
-        let mut shift = alone.await_level(0, 1, 0, Some(&target), false);
-        while let Stage::Shift {
-            feet,
-            rotation,
-            origin,
-            ticks,
-            done,
-        } = shift.next.clone()
-        {
-            shift = alone.shift(&feet, rotation, origin, ticks, done);
-        }
+        let alone = shifted_alone(&p, &target, |a| {
+            a.stance_load.pressed_m[LegId::RM.index()] = stance_load::MAX_PRESS_M;
+        });
         assert_eq!(alone.pre_presses(), 0);
-        let mut step = p.await_level(0, 1, 0, Some(&target), true);
+        let step = p.await_level(0, 1, 0, Some(&target), true);
         assert_eq!(p.swing, set_of(&[LegId::LM]));
         assert_eq!(p.pre_presses(), 1);
-        let mut tick = 1;
-        while let Stage::Up {
-            from,
-            ticks,
-            done,
-            carry,
-        } = step.next.clone()
-        {
-            assert!(carry.is_some(), "the lift carries the shift");
-            step = p.up(tick, &from, ticks, done, carry);
-            tick += 1;
-            assert!(tick < 20);
-        }
+        let (_, carried) = run_lift(&mut p, step);
+        assert!(carried, "the lift carries the shift");
         // The shift held RM 2 mm deeper than the shift alone, all the way;
         // the other standing feet where the shift alone puts them.
         let rm = LegId::RM.index();
