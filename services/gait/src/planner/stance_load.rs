@@ -327,8 +327,12 @@ impl Planner {
     /// the stairs' trials on two feet for a moment 8 -> 2, the blocks'
     /// 12 -> 13, one rough world now; the heaviest landing 0.454 -> 0.499.
     /// (A reading of this foot under the pressed goal that the femur has
-    /// not yet followed shows the press as load: it may be taken for
-    /// loaded and not read again this round. Not measured.) Pressing every foot
+    /// not yet followed could show the press as load and be taken for
+    /// loaded. Measured on flat worlds 1-20, the ground truth at the tick
+    /// of each first reading of the pre-pressed foot: 380 read loaded
+    /// carried 0.5 N or more, 32 read loaded carried less, all but one of
+    /// them 0.1-0.5 N (touching, so still support), 28 read light and were
+    /// pressed. So the blind spot is small, and left alone.) Pressing every foot
     /// the lift unloads by its share instead (up to 3 mm): on flat ground
     /// 1 trial on five feet throughout, and on the blocks a landing at
     /// 0.77 of stall.
