@@ -13,33 +13,6 @@ use hexapod_model::robot::RobotModel;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// A simulator serving a chain on a pty, with extra (fault) arguments.
-fn chain(ns: &str, extra: &[&str]) -> (ChildGuard, PathBuf) {
-    let dir = std::env::temp_dir().join(unique_namespace("pty"));
-    std::fs::create_dir_all(&dir).unwrap();
-    let link = dir.join("servo-bus");
-    let mut args = vec![
-        "--scenario",
-        "flat",
-        "--serve-pty",
-        link.to_str().unwrap(),
-        "--latency-timer-ms",
-        "1",
-    ];
-    args.extend_from_slice(extra);
-    let sim = ChildGuard::spawn("hexapod-sim", &args, ns);
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while !link.exists() {
-        assert!(
-            Instant::now() < deadline,
-            "the sim did not create {}",
-            link.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    (sim, link)
-}
-
 fn bus(ns: &str, link: &Path, extra: &[&str]) -> ChildGuard {
     let mut args = vec!["--port", link.to_str().unwrap(), "--latency-timer-ms", "1"];
     args.extend_from_slice(extra);
@@ -115,7 +88,7 @@ fn a_missing_device_is_named() {
 #[test]
 fn a_busy_port_is_named() {
     let ns = unique_namespace("busy");
-    let (_sim, link) = chain(&ns, &[]);
+    let (_sim, link) = common::virtual_chain(&ns, &[]);
     let _first = bus(&ns, &link, &[]);
     std::thread::sleep(Duration::from_millis(500));
     let mut second = bus(&ns, &link, &[]);
@@ -130,7 +103,7 @@ fn a_busy_port_is_named() {
 #[test]
 fn a_missing_servo_stops_start_up_with_its_name() {
     let ns = unique_namespace("missing");
-    let (_sim, link) = chain(&ns, &["--fault-missing", "12"]);
+    let (_sim, link) = common::virtual_chain(&ns, &["--fault-missing", "12"]);
     let mut master = bus(&ns, &link, &[]);
     assert_eq!(master.wait_exit(Duration::from_secs(30)), Some(2));
     let err = stderr_of(&mut master);
@@ -145,7 +118,7 @@ fn drives_the_simulated_robot_through_faults_and_stops_cleanly() {
     let ns = unique_namespace("busrun");
     // Every 5th reply dropped, every 7th corrupted, LF tibia (ID 5)
     // reporting overload, RR coxa (ID 8) gone after 3 s.
-    let (_sim, link) = chain(
+    let (_sim, link) = common::virtual_chain(
         &ns,
         &[
             "--fault-drop-every",
@@ -307,7 +280,7 @@ fn bad_bus_settings_are_refused_with_the_option_named() {
 #[test]
 fn scan_finds_the_servos_at_their_baud_and_names_missing_and_unlisted_ids() {
     let ns = unique_namespace("scan");
-    let (_sim, link) = chain(&ns, &["--fault-missing", "12"]);
+    let (_sim, link) = common::virtual_chain(&ns, &["--fault-missing", "12"]);
     // A robot file that calls LF coxa ID 30: ID 1 is then not in it.
     let dir = link.parent().unwrap();
     let robot = dir.join("renumbered.toml");
@@ -365,7 +338,7 @@ fn scan_finds_the_servos_at_their_baud_and_names_missing_and_unlisted_ids() {
 #[test]
 fn check_exits_non_zero_on_an_error_bit_and_warns_on_low_voltage() {
     let ns = unique_namespace("check");
-    let (_sim, link) = chain(
+    let (_sim, link) = common::virtual_chain(
         &ns,
         &["--fault-error-bits", "5:32", "--supply-voltage-v", "9.6"],
     );
@@ -397,7 +370,7 @@ fn check_exits_non_zero_on_an_error_bit_and_warns_on_low_voltage() {
 #[test]
 fn check_passes_a_healthy_chain() {
     let ns = unique_namespace("checkok");
-    let (_sim, link) = chain(&ns, &[]);
+    let (_sim, link) = common::virtual_chain(&ns, &[]);
     let port = link.to_str().unwrap();
     let (code, stdout, stderr) = bring_up(
         &ns,
@@ -438,7 +411,7 @@ fn calibrate_takes_the_offsets_from_the_pose_and_directions_from_a_file() {
     let dir = std::env::temp_dir().join(unique_namespace("calibdir"));
     std::fs::create_dir_all(&dir).unwrap();
     let mounted = mounted_robot_file(&dir);
-    let (_sim, link) = chain(&ns, &["--robot", mounted.to_str().unwrap()]);
+    let (_sim, link) = common::virtual_chain(&ns, &["--robot", mounted.to_str().unwrap()]);
     let ipc = Ipc::open("calib-test", ServiceNames::new(&ns).unwrap()).unwrap();
     let truths = ipc.input(&SIM_TRUTH).unwrap();
     let out = dir.join("calibrated.toml");
@@ -518,22 +491,19 @@ fn calibrate_takes_the_offsets_from_the_pose_and_directions_from_a_file() {
 #[test]
 fn calibrate_refuses_a_joint_that_was_not_turned() {
     let ns = unique_namespace("calibdir");
-    let (_sim, link) = chain(&ns, &[]);
+    let (_sim, link) = common::virtual_chain(&ns, &[]);
     let out = link.parent().unwrap().join("never.toml");
+    let args = [
+        "calibrate",
+        "--port",
+        link.to_str().unwrap(),
+        "--latency-timer-ms",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ];
     // Enter for the pose, then Enter without turning anything.
-    let (code, stdout, stderr) = bring_up(
-        &ns,
-        &[
-            "calibrate",
-            "--port",
-            link.to_str().unwrap(),
-            "--latency-timer-ms",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        "\n\n\n",
-    );
+    let (code, stdout, stderr) = bring_up(&ns, &args, "\n\n\n");
     assert_eq!(code, Some(2), "{stdout}{stderr}");
     assert!(
         stdout.contains("Turn LF coxa (ID 1) by hand counter-clockwise"),
@@ -545,19 +515,7 @@ fn calibrate_refuses_a_joint_that_was_not_turned() {
     );
     assert!(!out.exists());
     // Stdin closed before the pose: a clear error, not a hang.
-    let (code, _, stderr) = bring_up(
-        &ns,
-        &[
-            "calibrate",
-            "--port",
-            link.to_str().unwrap(),
-            "--latency-timer-ms",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        "",
-    );
+    let (code, _, stderr) = bring_up(&ns, &args, "");
     assert_eq!(code, Some(2));
     assert!(
         stderr.contains("stdin closed while waiting for the zero pose"),
@@ -568,7 +526,7 @@ fn calibrate_refuses_a_joint_that_was_not_turned() {
 #[test]
 fn on_exit_relax_lets_the_robot_down() {
     let ns = unique_namespace("relax");
-    let (_sim, link) = chain(&ns, &[]);
+    let (_sim, link) = common::virtual_chain(&ns, &[]);
     let ipc = Ipc::open("relax-test", ServiceNames::new(&ns).unwrap()).unwrap();
     let states = ipc.input(&SERVO_STATE).unwrap();
     let truths = ipc.input(&SIM_TRUTH).unwrap();
@@ -588,7 +546,7 @@ fn on_exit_relax_lets_the_robot_down() {
 #[test]
 fn the_torque_limit_the_master_writes_drives_the_simulated_servos() {
     let ns = unique_namespace("weak");
-    let (_sim, link) = chain(&ns, &[]);
+    let (_sim, link) = common::virtual_chain(&ns, &[]);
     // The bus master's robot file asks for 3 % of the torque (the stance
     // needs about 6 %): the sim's own file keeps the full torque, so only the
     // written register can weaken the servos.

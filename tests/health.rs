@@ -18,29 +18,8 @@ const SAG_V: &str = "5.5";
 #[test]
 fn a_sagging_supply_stops_the_walk_and_lowers_the_body_onto_the_ground() {
     let ns = unique_namespace("health");
-    let dir = std::env::temp_dir().join(unique_namespace("health-pty"));
-    std::fs::create_dir_all(&dir).unwrap();
-    let link = dir.join("servo-bus");
     let sag = format!("{SAG_AT_S}:{SAG_V}");
-    let mut sim = ChildGuard::spawn(
-        "hexapod-sim",
-        &[
-            "--scenario",
-            "flat",
-            "--serve-pty",
-            link.to_str().unwrap(),
-            "--latency-timer-ms",
-            "1",
-            "--fault-supply-sag-at",
-            &sag,
-        ],
-        &ns,
-    );
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while !link.exists() {
-        assert!(Instant::now() < deadline, "no link {}", link.display());
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let (mut sim, link) = common::virtual_chain(&ns, &["--fault-supply-sag-at", &sag]);
     let ipc = Ipc::open("health-test", ServiceNames::new(&ns).unwrap()).unwrap();
     let truths = ipc.input(&SIM_TRUTH).unwrap();
     let gaits = ipc.input(&GAIT_STATE).unwrap();

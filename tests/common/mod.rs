@@ -277,3 +277,31 @@ pub fn assert_support(report: &serde_json::Value, share: f64, fewest: u64) {
         "{report}"
     );
 }
+
+/// A simulator in `ns` serving the virtual AX-12A chain on a pty at the 1 ms
+/// latency timer, with extra (fault) arguments; the pty's path once it exists.
+pub fn virtual_chain(ns: &str, extra: &[&str]) -> (ChildGuard, PathBuf) {
+    let dir = std::env::temp_dir().join(unique_namespace("pty"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = dir.join("servo-bus");
+    let mut args = vec![
+        "--scenario",
+        "flat",
+        "--serve-pty",
+        link.to_str().unwrap(),
+        "--latency-timer-ms",
+        "1",
+    ];
+    args.extend_from_slice(extra);
+    let sim = ChildGuard::spawn("hexapod-sim", &args, ns);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !link.exists() {
+        assert!(
+            Instant::now() < deadline,
+            "the sim did not create {}",
+            link.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    (sim, link)
+}

@@ -229,25 +229,35 @@ mod tests {
         })
     }
 
+    /// A ping reply whose checksum is wrong: a frame the link must refuse.
+    fn corrupt_ping_reply(id: u8) -> Vec<u8> {
+        let mut corrupt = ping_reply(id);
+        let last = corrupt.len() - 1;
+        corrupt[last] ^= 0x55;
+        corrupt
+    }
+
+    /// The servo's side: waits (up to 2 s) until the link's request arrives.
+    fn wait_for_request(bus: &mut TTYPort) {
+        let mut buf = [0u8; 64];
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while Instant::now() < deadline {
+            if let Ok(n) = bus.read(&mut buf)
+                && n > 0
+            {
+                return;
+            }
+        }
+    }
+
     #[test]
     fn a_good_reply_after_a_noise_fragment_is_taken() {
         let (mut link, mut bus) = pty_link();
         let servo = std::thread::spawn(move || {
-            let mut buf = [0u8; 64];
             // Wait for the request, then answer noise + a corrupt frame + the reply.
-            let deadline = Instant::now() + Duration::from_secs(2);
-            while Instant::now() < deadline {
-                if let Ok(n) = bus.read(&mut buf)
-                    && n > 0
-                {
-                    break;
-                }
-            }
-            let mut corrupt = ping_reply(3);
-            let last = corrupt.len() - 1;
-            corrupt[last] ^= 0x55;
+            wait_for_request(&mut bus);
             let mut bytes = vec![0x00, 0x13, 0xFF];
-            bytes.extend(corrupt);
+            bytes.extend(corrupt_ping_reply(3));
             bus.write_all(&bytes).unwrap();
             bus.flush().unwrap();
             std::thread::sleep(Duration::from_millis(2));
@@ -263,20 +273,9 @@ mod tests {
     #[test]
     fn a_corrupt_frame_alone_is_reported_as_corrupt() {
         let (mut link, mut bus) = pty_link();
-        let mut corrupt = ping_reply(3);
-        let last = corrupt.len() - 1;
-        corrupt[last] ^= 0x55;
         let servo = std::thread::spawn(move || {
-            let mut buf = [0u8; 64];
-            let deadline = Instant::now() + Duration::from_secs(2);
-            while Instant::now() < deadline {
-                if let Ok(n) = bus.read(&mut buf)
-                    && n > 0
-                {
-                    break;
-                }
-            }
-            bus.write_all(&corrupt).unwrap();
+            wait_for_request(&mut bus);
+            bus.write_all(&corrupt_ping_reply(3)).unwrap();
             bus.flush().unwrap();
             bus
         });
