@@ -280,6 +280,9 @@ pub struct Row {
     success: bool,
     speed_m_per_s: f64,
     realtime_factor: f64,
+    /// Through the bus: the trial ran in real time, not lockstep, so its
+    /// real-time factor bears on what it measured.
+    real_time: bool,
     body_contact_s: f64,
     min_support_legs: u32,
     /// Ticks by feet down (0-6); `None` in rows written before the column
@@ -354,6 +357,7 @@ fn parse_row(source: &str, number: usize, line: &str) -> Result<Row, String> {
         scenario: get("scenario").to_string(),
         gait: get("gait").to_string(),
         servo_side: servo_side(get("rerun")),
+        real_time: get("rerun").split_whitespace().any(|w| w == "--via-bus"),
         substeps: get("substeps").to_string(),
         solver_iterations: get("solver_iterations").to_string(),
         success: flag("success")?,
@@ -475,9 +479,10 @@ pub fn table(rows: &[Row]) -> String {
         let max = crate::landing::quantile(&torques, 1.0).unwrap_or(f64::NAN);
         let count = |f: &dyn Fn(&Row) -> bool| group.iter().filter(|r| f(r)).count();
         let shutdowns: u32 = group.iter().map(|r| r.overload_shutdowns).sum();
+        let behind = count(&|r| r.real_time && r.realtime_factor < BEHIND_REAL_TIME_FACTOR);
         let support = support_cell(&group);
         out.push_str(&format!(
-            "| {scenario} | {gait} | {steps} | {n} | {successes}/{n} ({:.0} %) | {:.0}-{:.0} % | {:.2} | {} | {p95:.2} / {max:.2} | {support} | {} | {} | {} | {shutdowns} in {} trials | {:.1}x |\n",
+            "| {scenario} | {gait} | {steps} | {n} | {successes}/{n} ({:.0} %) | {:.0}-{:.0} % | {:.2} | {} | {p95:.2} / {max:.2} | {support} | {} | {} | {} | {shutdowns} in {} trials | {} |\n",
             100.0 * successes as f64 / n as f64,
             100.0 * lo,
             100.0 * hi,
@@ -487,10 +492,28 @@ pub fn table(rows: &[Row]) -> String {
             count(&|r| r.body_contact_s > 0.0),
             count(&|r| r.stuck),
             count(&|r| r.overload_shutdowns > 0),
-            median(&rtf),
+            realtime_cell(median(&rtf), behind),
         ));
     }
     out
+}
+
+/// A real-time trial (through the bus) whose physics ran slower than this
+/// share of the wall clock measured the machine as well as the robot: the
+/// bus master ticks by the wall clock, and the simulated servos fell behind
+/// it. On b98f63c four of 30 via-bus trials ran at 0.89-0.94x while the
+/// (virtual) machine was slow, and three of them tipped the body that the
+/// same worlds rerun alone did not; every other ran at 0.98-1.00x.
+pub const BEHIND_REAL_TIME_FACTOR: f64 = 0.95;
+
+/// The median real-time factor, and how many real-time trials fell behind
+/// the wall clock (`BEHIND_REAL_TIME_FACTOR`), which the median would hide.
+fn realtime_cell(median: f64, behind: usize) -> String {
+    if behind == 0 {
+        format!("{median:.1}x")
+    } else {
+        format!("{median:.1}x, {behind} under {BEHIND_REAL_TIME_FACTOR}x")
+    }
 }
 
 /// Share of all the group's ticks with fewer than five feet down, and the
@@ -579,8 +602,15 @@ pub fn run(args: &BenchArgs, shutdown: &AtomicBool) -> Result<(), String> {
                                 Ok(row) => rows.lock().expect("rows").push(row),
                                 Err(e) => failures.lock().expect("failures").push(e),
                             }
+                            let behind = if run.bus.via_bus
+                                && report.realtime_factor < BEHIND_REAL_TIME_FACTOR
+                            {
+                                " (the physics fell behind the wall clock: the machine is busy or slow; rerun it alone)"
+                            } else {
+                                ""
+                            };
                             log(format!(
-                                "{} {} seed {}: {} ({}), {:.1}x real time",
+                                "{} {} seed {}: {} ({}), {:.2}x real time{behind}",
                                 job.scenario,
                                 job.gait,
                                 job.seed,
@@ -744,6 +774,28 @@ mod tests {
         let bad = row_with_feet("flat", true, 0.01, "", "0;0;0;0;10;80");
         let e = parse_rows("t.csv", &bad).unwrap_err();
         assert!(e.contains("column ticks_by_feet_down"), "{e}");
+    }
+
+    #[test]
+    fn trials_behind_real_time_are_counted_beside_the_median() {
+        // Through the bus, real-time factors 1.00, 0.91 and 0.99: median
+        // 0.99, one under 0.95.
+        let at = |factor: &str| {
+            row("flat", true, 0.01, "")
+                .replacen(",10.0,", &format!(",{factor},"), 1)
+                .replace("--csv-row", "--via-bus --csv-row")
+        };
+        let text = format!("{}\n{}\n{}\n", at("1.00"), at("0.91"), at("0.99"));
+        let behind = table(&parse_rows("t.csv", &text).unwrap());
+        assert!(behind.contains("| 1.0x, 1 under 0.95x |"), "{behind}");
+        // At 0.95 and over, the median alone.
+        let text = format!("{}\n{}\n", at("0.95"), at("1.00"));
+        let kept_up = table(&parse_rows("t.csv", &text).unwrap());
+        assert!(kept_up.contains("| 1.0x |"), "{kept_up}");
+        // A lockstep trial waits for its physics: slow is only slow.
+        let lockstep = row("flat", true, 0.01, "").replacen(",10.0,", ",0.5,", 1);
+        let slow = table(&parse_rows("t.csv", &format!("{lockstep}\n")).unwrap());
+        assert!(slow.contains("| 0.5x |"), "{slow}");
     }
 
     #[test]
