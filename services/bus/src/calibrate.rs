@@ -36,7 +36,7 @@ pub fn run(base: &RobotModel, options: &Options, input: &mut impl BufRead) -> Re
     let mut link = link::open(options.device, options.baud)?;
     let timeout = query::reply_timeout(options.latency_timer_ms, options.baud);
     let missing: Vec<String> = (0..NUM_JOINTS)
-        .filter(|&j| !query::ping(&mut link, base.servo_id(j), timeout))
+        .filter(|&j| !query::ping_listed(&mut link, base.servo_id(j), timeout))
         .map(|j| crate::joint_name(base, j))
         .collect();
     if !missing.is_empty() {

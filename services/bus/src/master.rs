@@ -173,7 +173,12 @@ impl BusMaster {
         let mut missing = Vec::new();
         for joint in 0..NUM_JOINTS {
             let id = self.robot.servo_id(joint);
-            let answered = self.transact_retrying(id, &Instruction::Ping).is_ok();
+            // Three tries, and three more after a pause (see
+            // `query::LISTED_RETRY_PAUSE`).
+            let answered = self.transact_retrying(id, &Instruction::Ping).is_ok() || {
+                std::thread::sleep(crate::query::LISTED_RETRY_PAUSE);
+                self.transact_retrying(id, &Instruction::Ping).is_ok()
+            };
             self.present[joint] = answered;
             if !answered {
                 missing.push(self.joint_name(joint));

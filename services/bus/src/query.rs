@@ -56,6 +56,29 @@ pub fn word(bytes: &[u8], at: usize) -> u16 {
     low | high << 8
 }
 
+/// A pause before a listed servo that did not answer is asked again: a host
+/// that stalled for longer than a few replies' timeouts (a busy machine, a
+/// rescheduled USB transfer) has usually recovered by then. A CI run on a
+/// slow virtual machine lost a calibration so: "no answer from LM coxa"
+/// from a chain that answered every ping on the rerun.
+pub const LISTED_RETRY_PAUSE: Duration = Duration::from_millis(50);
+
+/// Whether a servo the robot file lists answers: three pings, and three more
+/// after `LISTED_RETRY_PAUSE`, so that neither one late reply nor a moment's
+/// stall of the host makes it "missing". An ID not listed gets one `ping`
+/// (a scan asks 254 of them).
+pub fn ping_listed(link: &mut Link, id: u8, timeout: Duration) -> bool {
+    for round in 0..2 {
+        if round > 0 {
+            std::thread::sleep(LISTED_RETRY_PAUSE);
+        }
+        if (0..3).any(|_| ping(link, id, timeout)) {
+            return true;
+        }
+    }
+    false
+}
+
 /// Whether a servo answers a ping with this ID (twice if a reply was corrupt).
 pub fn ping(link: &mut Link, id: u8, timeout: Duration) -> bool {
     for _ in 0..2 {
@@ -66,4 +89,64 @@ pub fn ping(link: &mut Link, id: u8, timeout: Duration) -> bool {
         }
     }
     false
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hexapod_dynamixel::protocol::{StatusPacket, encode_status};
+    use serialport::{SerialPort, TTYPort};
+    use std::io::{Read, Write};
+    use std::time::Instant;
+
+    /// A link on a real pseudo-terminal, and a servo on the other end that
+    /// stays silent for `silent_for`, then answers the next request. The
+    /// servo's thread hands its end back: a closed end would hang up the
+    /// line before the reply is read.
+    fn servo_silent_for(silent_for: Duration) -> (Link, std::thread::JoinHandle<TTYPort>) {
+        let (mut bus, device) = TTYPort::pair().expect("pty pair");
+        bus.set_timeout(Duration::from_millis(2)).unwrap();
+        let link = crate::link::open(&device.name().expect("pty name"), 1_000_000).unwrap();
+        let servo = std::thread::spawn(move || {
+            let started = Instant::now();
+            let mut buf = [0u8; 64];
+            while started.elapsed() < Duration::from_secs(2) {
+                if let Ok(n) = bus.read(&mut buf)
+                    && n > 0
+                    && started.elapsed() > silent_for
+                {
+                    let reply = encode_status(&StatusPacket {
+                        id: 3,
+                        error: StatusError::default(),
+                        params: vec![],
+                    });
+                    bus.write_all(&reply).unwrap();
+                    bus.flush().unwrap();
+                    break;
+                }
+            }
+            bus
+        });
+        (link, servo)
+    }
+
+    #[test]
+    fn a_listed_servo_silent_through_a_moments_stall_is_not_missing() {
+        // Three pings at 5 ms go unanswered (15 ms, less than the 40 ms
+        // stall); the three after the pause are answered.
+        let timeout = Duration::from_millis(5);
+        let (mut link, servo) = servo_silent_for(Duration::from_millis(40));
+        assert!(ping_listed(&mut link, 3, timeout));
+        servo.join().unwrap();
+    }
+
+    #[test]
+    fn a_listed_servo_that_never_answers_is_missing_after_the_pause() {
+        let timeout = Duration::from_millis(5);
+        let (mut link, servo) = servo_silent_for(Duration::from_secs(10));
+        let started = Instant::now();
+        assert!(!ping_listed(&mut link, 3, timeout));
+        assert!(started.elapsed() >= LISTED_RETRY_PAUSE);
+        servo.join().unwrap();
+    }
 }

@@ -44,10 +44,15 @@ pub fn run(
         // a servo "missing".
         let robot_ids: Vec<u8> = (0..NUM_JOINTS).map(|j| robot.servo_id(j)).collect();
         for id in 0..=MAX_ID {
-            let tries = if robot_ids.contains(&id) { 3 } else { 1 };
-            if found.iter().any(|f| f.id == id)
-                || !(0..tries).any(|_| query::ping(&mut link, id, timeout))
-            {
+            if found.iter().any(|f| f.id == id) {
+                continue;
+            }
+            let answered = if robot_ids.contains(&id) {
+                query::ping_listed(&mut link, id, timeout)
+            } else {
+                query::ping(&mut link, id, timeout)
+            };
+            if !answered {
                 continue;
             }
             let servo = describe(&mut link, id, baud, timeout)?;
