@@ -52,16 +52,19 @@ fn height_after_sim_time(truths: &TruthSubscriber, sim_s: f64) -> f64 {
         .body_position_m[2]
 }
 
-/// States from the bus master, waiting until `count` have arrived.
-fn collect(states: &Input<ServoState>, count: usize) -> Vec<ServoState> {
+/// States from the bus `master`, waiting until `count` have arrived; if
+/// they do not, the failure says what the master said.
+fn collect(states: &Input<ServoState>, count: usize, master: &mut ChildGuard) -> Vec<ServoState> {
     let mut out = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(30);
     while out.len() < count {
-        assert!(
-            Instant::now() < deadline,
-            "only {} states arrived",
-            out.len()
-        );
+        if Instant::now() >= deadline {
+            panic!(
+                "only {} states arrived; the bus master said: {}",
+                out.len(),
+                master.kill_and_stderr()
+            );
+        }
         while let Some(s) = states.next().unwrap() {
             out.push(s);
         }
@@ -137,7 +140,7 @@ fn drives_the_simulated_robot_through_faults_and_stops_cleanly() {
     let mut master = bus(&ns, &link, &[]);
 
     // Start-up: the posture is published before any goal (tick 0, all read).
-    let first = collect(&states, 1)[0];
+    let first = collect(&states, 1, &mut master)[0];
     assert_eq!(first.tick, 0);
     assert_eq!(first.source, ServoSource::BusMaster);
     // A bus master always keeps real time: the gait never waits long on it.
@@ -531,7 +534,7 @@ fn on_exit_relax_lets_the_robot_down() {
     let states = ipc.input(&SERVO_STATE).unwrap();
     let truths = ipc.input(&SIM_TRUTH).unwrap();
     let mut master = bus(&ns, &link, &["--on-exit", "relax"]);
-    collect(&states, 20);
+    collect(&states, 20, &mut master);
     let (standing, _) = latest_truth_height(&truths);
     master.signal("INT");
     assert_eq!(master.wait_exit(Duration::from_secs(10)), Some(0));
@@ -560,8 +563,8 @@ fn the_torque_limit_the_master_writes_drives_the_simulated_servos() {
     let truths = ipc.input(&SIM_TRUTH).unwrap();
     std::thread::sleep(Duration::from_millis(500));
     let (standing, _) = latest_truth_height(&truths);
-    let _master = bus(&ns, &link, &["--robot", weak.to_str().unwrap()]);
-    collect(&states, 45);
+    let mut master = bus(&ns, &link, &["--robot", weak.to_str().unwrap()]);
+    collect(&states, 45, &mut master);
     let weakened = height_after_sim_time(&truths, 1.5);
     assert!(
         standing - weakened > 0.015,

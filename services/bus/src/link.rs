@@ -29,6 +29,10 @@ pub enum LinkError {
     Corrupt(DecodeError),
     /// A well-formed reply from another servo.
     WrongId { expected: u8, got: u8 },
+    /// A well-formed reply with the wrong number of parameters: a late
+    /// reply to an earlier request of the same servo (Protocol 1.0 replies
+    /// carry no sequence number) or a servo of another model.
+    WrongLength { expected: usize, got: usize },
     /// The port itself failed.
     Io(String),
 }
@@ -40,6 +44,9 @@ impl fmt::Display for LinkError {
             LinkError::Corrupt(e) => write!(f, "corrupt reply: {e}"),
             LinkError::WrongId { expected, got } => {
                 write!(f, "reply from ID {got} instead of {expected}")
+            }
+            LinkError::WrongLength { expected, got } => {
+                write!(f, "a reply of {got} bytes instead of {expected}")
             }
             LinkError::Io(e) => write!(f, "serial port error: {e}"),
         }

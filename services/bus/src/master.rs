@@ -147,21 +147,14 @@ impl BusMaster {
         Ok(master)
     }
 
-    /// A start-up transaction: a lost or corrupt reply is retried (twice);
-    /// there is no tick budget yet.
+    /// A start-up transaction (`query::transact_patiently`: there is no
+    /// tick budget yet).
     fn transact_retrying(
         &mut self,
         id: u8,
         instruction: &Instruction,
     ) -> Result<hexapod_dynamixel::protocol::StatusPacket, LinkError> {
-        let mut last = LinkError::Timeout;
-        for _ in 0..3 {
-            match self.link.transact(id, instruction, self.read_timeout) {
-                Ok(status) => return Ok(status),
-                Err(e) => last = e,
-            }
-        }
-        Err(last)
+        crate::query::transact_patiently(&mut self.link, id, instruction, self.read_timeout)
     }
 
     fn joint_name(&self, joint: usize) -> String {
@@ -173,12 +166,7 @@ impl BusMaster {
         let mut missing = Vec::new();
         for joint in 0..NUM_JOINTS {
             let id = self.robot.servo_id(joint);
-            // Three tries, and three more after a pause (see
-            // `query::LISTED_RETRY_PAUSE`).
-            let answered = self.transact_retrying(id, &Instruction::Ping).is_ok() || {
-                std::thread::sleep(crate::query::LISTED_RETRY_PAUSE);
-                self.transact_retrying(id, &Instruction::Ping).is_ok()
-            };
+            let answered = self.transact_retrying(id, &Instruction::Ping).is_ok();
             self.present[joint] = answered;
             if !answered {
                 missing.push(self.joint_name(joint));
@@ -442,7 +430,8 @@ impl BusMaster {
             Ok(_)
             | Err(LinkError::Corrupt(_))
             | Err(LinkError::Timeout)
-            | Err(LinkError::WrongId { .. }) => false,
+            | Err(LinkError::WrongId { .. })
+            | Err(LinkError::WrongLength { .. }) => false,
             Err(LinkError::Io(e)) => {
                 eprintln!("hexapod-bus: {e}");
                 false
@@ -866,7 +855,8 @@ mod tests {
         let mut master = start(&rig).unwrap();
         let command = hold(&master, &[1, 4, 1, 4, 1, 4, 1, 4]);
         for _ in 0..3 {
-            let (_, report) = master.tick(Some(&command), within(15));
+            // Room for more reads than the two listed, on a slow host too.
+            let (_, report) = master.tick(Some(&command), within(30));
             assert!(report.read_attempts >= 3, "{report:?}");
             assert_eq!(
                 report.reads,

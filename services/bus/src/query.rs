@@ -3,7 +3,7 @@
 
 use crate::link::{Link, LinkError};
 use hexapod_dynamixel::control_table::Register;
-use hexapod_dynamixel::protocol::{Instruction, StatusError};
+use hexapod_dynamixel::protocol::{Instruction, StatusError, StatusPacket};
 use std::time::Duration;
 
 /// How long to wait for a reply: the adapter's latency timer, the longest
@@ -14,7 +14,46 @@ pub fn reply_timeout(latency_timer_ms: f64, baud: u32) -> Duration {
     Duration::from_secs_f64(latency_timer_ms * 1e-3 + 508e-6 + wire_s + 0.003)
 }
 
-/// A read of `length` bytes from `address`, tried up to three times.
+/// A transaction with a servo that should be there (one the robot file
+/// lists): three tries, and three more after `LISTED_RETRY_PAUSE`. A read's
+/// reply of the wrong length (a late reply to an earlier request of the
+/// same servo: Protocol 1.0 has no sequence numbers) counts as a failed
+/// try. For the bring-up commands and the bus master's start, which have no
+/// tick budget.
+pub fn transact_patiently(
+    link: &mut Link,
+    id: u8,
+    instruction: &Instruction,
+    timeout: Duration,
+) -> Result<StatusPacket, LinkError> {
+    let expected_len = match instruction {
+        Instruction::Read { length, .. } => Some(usize::from(*length)),
+        _ => None,
+    };
+    let mut last = LinkError::Timeout;
+    for round in 0..2 {
+        if round > 0 {
+            std::thread::sleep(LISTED_RETRY_PAUSE);
+        }
+        for _ in 0..3 {
+            match link.transact(id, instruction, timeout) {
+                Ok(status) if expected_len.is_none_or(|n| status.params.len() == n) => {
+                    return Ok(status);
+                }
+                Ok(status) => {
+                    last = LinkError::WrongLength {
+                        expected: expected_len.unwrap_or(0),
+                        got: status.params.len(),
+                    }
+                }
+                Err(e) => last = e,
+            }
+        }
+    }
+    Err(last)
+}
+
+/// A read of `length` bytes from `address` (`transact_patiently`).
 pub fn read_bytes(
     link: &mut Link,
     id: u8,
@@ -22,20 +61,8 @@ pub fn read_bytes(
     length: u8,
     timeout: Duration,
 ) -> Result<(Vec<u8>, StatusError), LinkError> {
-    let read = Instruction::Read { address, length };
-    let mut last = LinkError::Timeout;
-    for _ in 0..3 {
-        match link.transact(id, &read, timeout) {
-            Ok(status) if status.params.len() == usize::from(length) => {
-                return Ok((status.params, status.error));
-            }
-            Ok(status) => {
-                last = LinkError::Io(format!("{} bytes instead of {length}", status.params.len()))
-            }
-            Err(e) => last = e,
-        }
-    }
-    Err(last)
+    let status = transact_patiently(link, id, &Instruction::Read { address, length }, timeout)?;
+    Ok((status.params, status.error))
 }
 
 /// One register's value (little-endian for 2-byte registers).
@@ -63,20 +90,12 @@ pub fn word(bytes: &[u8], at: usize) -> u16 {
 /// from a chain that answered every ping on the rerun.
 pub const LISTED_RETRY_PAUSE: Duration = Duration::from_millis(50);
 
-/// Whether a servo the robot file lists answers: three pings, and three more
-/// after `LISTED_RETRY_PAUSE`, so that neither one late reply nor a moment's
+/// Whether a servo the robot file lists answers a ping
+/// (`transact_patiently`), so that neither one late reply nor a moment's
 /// stall of the host makes it "missing". An ID not listed gets one `ping`
 /// (a scan asks 254 of them).
 pub fn ping_listed(link: &mut Link, id: u8, timeout: Duration) -> bool {
-    for round in 0..2 {
-        if round > 0 {
-            std::thread::sleep(LISTED_RETRY_PAUSE);
-        }
-        if (0..3).any(|_| ping(link, id, timeout)) {
-            return true;
-        }
-    }
-    false
+    transact_patiently(link, id, &Instruction::Ping, timeout).is_ok()
 }
 
 /// Whether a servo answers a ping with this ID (twice if a reply was corrupt).
@@ -94,7 +113,7 @@ pub fn ping(link: &mut Link, id: u8, timeout: Duration) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hexapod_dynamixel::protocol::{StatusPacket, encode_status};
+    use hexapod_dynamixel::protocol::encode_status;
     use serialport::{SerialPort, TTYPort};
     use std::io::{Read, Write};
     use std::time::Instant;
@@ -137,6 +156,38 @@ mod tests {
         let timeout = Duration::from_millis(5);
         let (mut link, servo) = servo_silent_for(Duration::from_millis(40));
         assert!(ping_listed(&mut link, 3, timeout));
+        servo.join().unwrap();
+    }
+
+    #[test]
+    fn a_late_reply_of_the_wrong_length_is_not_taken_for_a_read() {
+        // The servo answers the first read with an empty reply (as a late
+        // answer to an earlier ping would be), the next with its 2 bytes.
+        let (mut bus, device) = TTYPort::pair().expect("pty pair");
+        bus.set_timeout(Duration::from_millis(2)).unwrap();
+        let mut link = crate::link::open(&device.name().expect("pty name"), 1_000_000).unwrap();
+        let servo = std::thread::spawn(move || {
+            let started = Instant::now();
+            let mut buf = [0u8; 64];
+            let mut replies = [vec![], vec![0x34, 0x12]].into_iter();
+            while started.elapsed() < Duration::from_secs(2) {
+                if let Ok(n) = bus.read(&mut buf)
+                    && n > 0
+                {
+                    let Some(params) = replies.next() else { break };
+                    let reply = encode_status(&StatusPacket {
+                        id: 3,
+                        error: StatusError::default(),
+                        params,
+                    });
+                    bus.write_all(&reply).unwrap();
+                    bus.flush().unwrap();
+                }
+            }
+            bus
+        });
+        let read = read_bytes(&mut link, 3, 36, 2, Duration::from_millis(20));
+        assert_eq!(read.map(|(bytes, _)| bytes), Ok(vec![0x34, 0x12]));
         servo.join().unwrap();
     }
 
