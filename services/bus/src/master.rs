@@ -147,16 +147,6 @@ impl BusMaster {
         Ok(master)
     }
 
-    /// A start-up transaction (`query::transact_patiently`: there is no
-    /// tick budget yet).
-    fn transact_retrying(
-        &mut self,
-        id: u8,
-        instruction: &Instruction,
-    ) -> Result<hexapod_dynamixel::protocol::StatusPacket, LinkError> {
-        crate::query::transact_patiently(&mut self.link, id, instruction, self.read_timeout)
-    }
-
     fn joint_name(&self, joint: usize) -> String {
         let (leg, kind) = joint_of_index(joint).expect("joint index");
         format!("{leg} {} (ID {})", kind.name(), self.robot.servo_id(joint))
@@ -166,7 +156,7 @@ impl BusMaster {
         let mut missing = Vec::new();
         for joint in 0..NUM_JOINTS {
             let id = self.robot.servo_id(joint);
-            let answered = self.transact_retrying(id, &Instruction::Ping).is_ok();
+            let answered = crate::query::ping_listed(&mut self.link, id, self.read_timeout);
             self.present[joint] = answered;
             if !answered {
                 missing.push(self.joint_name(joint));
@@ -193,20 +183,7 @@ impl BusMaster {
     fn check_models(&mut self) -> Result<(), String> {
         let present = self.present;
         for joint in (0..NUM_JOINTS).filter(|&j| present[j]) {
-            let id = self.robot.servo_id(joint);
-            let read = Instruction::Read {
-                address: reg::MODEL_NUMBER.address,
-                length: 2,
-            };
-            let status = self
-                .transact_retrying(id, &read)
-                .map_err(|e| format!("reading the model of {}: {e}", self.joint_name(joint)))?;
-            let model = status.params.first().copied().map_or(0, u16::from)
-                | status
-                    .params
-                    .get(1)
-                    .copied()
-                    .map_or(0, |b| u16::from(b) << 8);
+            let model = self.read_register(joint, reg::MODEL_NUMBER)?;
             if model != AX12A_MODEL_NUMBER {
                 return Err(format!(
                     "{} is model {model}, not an AX-12A ({AX12A_MODEL_NUMBER})",
@@ -273,28 +250,19 @@ impl BusMaster {
         let length = reg::PUNCH.address + reg::PUNCH.size - first;
         for joint in (0..NUM_JOINTS).filter(|&j| present[j]) {
             let id = self.robot.servo_id(joint);
-            let read = Instruction::Read {
-                address: first,
-                length,
-            };
-            let status = self.transact_retrying(id, &read).map_err(|e| {
-                format!(
-                    "reading back the settings of {}: {e}",
-                    self.joint_name(joint)
-                )
-            })?;
-            if status.params.len() != usize::from(length) {
-                return Err(format!(
-                    "reading back the settings of {}: {} bytes instead of {length}",
-                    self.joint_name(joint),
-                    status.params.len()
-                ));
-            }
+            let (params, _) =
+                crate::query::read_bytes(&mut self.link, id, first, length, self.read_timeout)
+                    .map_err(|e| {
+                        format!(
+                            "reading back the settings of {}: {e}",
+                            self.joint_name(joint)
+                        )
+                    })?;
             let value = |register: reg::Register| {
                 let at = usize::from(register.address - first);
-                let low = u16::from(status.params[at]);
+                let low = u16::from(params[at]);
                 if register.size == 2 {
-                    low | u16::from(status.params[at + 1]) << 8
+                    low | u16::from(params[at + 1]) << 8
                 } else {
                     low
                 }
@@ -317,31 +285,19 @@ impl BusMaster {
         Ok(())
     }
 
-    /// One register of a joint's servo, at start-up (retried).
+    /// One register of a joint's servo, at start-up
+    /// (`query::transact_patiently`).
     fn read_register(&mut self, joint: usize, register: reg::Register) -> Result<u16, String> {
         let id = self.robot.servo_id(joint);
-        let read = Instruction::Read {
-            address: register.address,
-            length: register.size,
-        };
-        let status = self.transact_retrying(id, &read).map_err(|e| {
-            format!(
-                "reading the {} of {}: {e}",
-                register.name,
-                self.joint_name(joint)
-            )
-        })?;
-        match status.params[..] {
-            [low] => Ok(u16::from(low)),
-            [low, high] => Ok(u16::from(low) | u16::from(high) << 8),
-            _ => Err(format!(
-                "reading the {} of {}: {} bytes instead of {}",
-                register.name,
-                self.joint_name(joint),
-                status.params.len(),
-                register.size
-            )),
-        }
+        crate::query::read_register(&mut self.link, id, register, self.read_timeout)
+            .map(|(value, _)| value)
+            .map_err(|e| {
+                format!(
+                    "reading the {} of {}: {e}",
+                    register.name,
+                    self.joint_name(joint)
+                )
+            })
     }
 
     /// Reads every present position (the posture the gait starts from) and

@@ -83,11 +83,12 @@ pub fn word(bytes: &[u8], at: usize) -> u16 {
     low | high << 8
 }
 
-/// A pause before a listed servo that did not answer is asked again: a host
-/// that stalled for longer than a few replies' timeouts (a busy machine, a
-/// rescheduled USB transfer) has usually recovered by then. A CI run on a
-/// slow virtual machine lost a calibration so: "no answer from LM coxa"
-/// from a chain that answered every ping on the rerun.
+/// A pause before a servo that should be there is asked again
+/// (`transact_patiently`): a host that stalled for longer than a few
+/// replies' timeouts (a busy machine, a rescheduled USB transfer) has
+/// usually recovered by then. CI on a slow virtual machine lost a
+/// calibration ("no answer from LM coxa") and ten bus-master start-ups so,
+/// on a chain that answered every request on the rerun.
 pub const LISTED_RETRY_PAUSE: Duration = Duration::from_millis(50);
 
 /// Whether a servo the robot file lists answers a ping
@@ -118,61 +119,25 @@ mod tests {
     use std::io::{Read, Write};
     use std::time::Instant;
 
-    /// A link on a real pseudo-terminal, and a servo on the other end that
-    /// stays silent for `silent_for`, then answers the next request. The
-    /// servo's thread hands its end back: a closed end would hang up the
-    /// line before the reply is read.
-    fn servo_silent_for(silent_for: Duration) -> (Link, std::thread::JoinHandle<TTYPort>) {
+    /// A link on a real pseudo-terminal, and servo 3 on the other end: it
+    /// stays silent for `silent_for`, then answers each request with the
+    /// next of `replies` (their parameters). The servo's thread hands its
+    /// end back: a closed end would hang up the line before a reply is read.
+    fn servo(
+        silent_for: Duration,
+        replies: Vec<Vec<u8>>,
+    ) -> (Link, std::thread::JoinHandle<TTYPort>) {
         let (mut bus, device) = TTYPort::pair().expect("pty pair");
         bus.set_timeout(Duration::from_millis(2)).unwrap();
         let link = crate::link::open(&device.name().expect("pty name"), 1_000_000).unwrap();
         let servo = std::thread::spawn(move || {
             let started = Instant::now();
             let mut buf = [0u8; 64];
+            let mut replies = replies.into_iter();
             while started.elapsed() < Duration::from_secs(2) {
                 if let Ok(n) = bus.read(&mut buf)
                     && n > 0
                     && started.elapsed() > silent_for
-                {
-                    let reply = encode_status(&StatusPacket {
-                        id: 3,
-                        error: StatusError::default(),
-                        params: vec![],
-                    });
-                    bus.write_all(&reply).unwrap();
-                    bus.flush().unwrap();
-                    break;
-                }
-            }
-            bus
-        });
-        (link, servo)
-    }
-
-    #[test]
-    fn a_listed_servo_silent_through_a_moments_stall_is_not_missing() {
-        // Three pings at 5 ms go unanswered (15 ms, less than the 40 ms
-        // stall); the three after the pause are answered.
-        let timeout = Duration::from_millis(5);
-        let (mut link, servo) = servo_silent_for(Duration::from_millis(40));
-        assert!(ping_listed(&mut link, 3, timeout));
-        servo.join().unwrap();
-    }
-
-    #[test]
-    fn a_late_reply_of_the_wrong_length_is_not_taken_for_a_read() {
-        // The servo answers the first read with an empty reply (as a late
-        // answer to an earlier ping would be), the next with its 2 bytes.
-        let (mut bus, device) = TTYPort::pair().expect("pty pair");
-        bus.set_timeout(Duration::from_millis(2)).unwrap();
-        let mut link = crate::link::open(&device.name().expect("pty name"), 1_000_000).unwrap();
-        let servo = std::thread::spawn(move || {
-            let started = Instant::now();
-            let mut buf = [0u8; 64];
-            let mut replies = [vec![], vec![0x34, 0x12]].into_iter();
-            while started.elapsed() < Duration::from_secs(2) {
-                if let Ok(n) = bus.read(&mut buf)
-                    && n > 0
                 {
                     let Some(params) = replies.next() else { break };
                     let reply = encode_status(&StatusPacket {
@@ -186,6 +151,24 @@ mod tests {
             }
             bus
         });
+        (link, servo)
+    }
+
+    #[test]
+    fn a_listed_servo_silent_through_a_moments_stall_is_not_missing() {
+        // Three pings at 5 ms go unanswered (15 ms, less than the 40 ms
+        // stall); the three after the pause are answered.
+        let timeout = Duration::from_millis(5);
+        let (mut link, servo) = servo(Duration::from_millis(40), vec![vec![]]);
+        assert!(ping_listed(&mut link, 3, timeout));
+        servo.join().unwrap();
+    }
+
+    #[test]
+    fn a_late_reply_of_the_wrong_length_is_not_taken_for_a_read() {
+        // The servo answers the first read with an empty reply (as a late
+        // answer to an earlier ping would be), the next with its 2 bytes.
+        let (mut link, servo) = servo(Duration::ZERO, vec![vec![], vec![0x34, 0x12]]);
         let read = read_bytes(&mut link, 3, 36, 2, Duration::from_millis(20));
         assert_eq!(read.map(|(bytes, _)| bytes), Ok(vec![0x34, 0x12]));
         servo.join().unwrap();
@@ -194,7 +177,7 @@ mod tests {
     #[test]
     fn a_listed_servo_that_never_answers_is_missing_after_the_pause() {
         let timeout = Duration::from_millis(5);
-        let (mut link, servo) = servo_silent_for(Duration::from_secs(10));
+        let (mut link, servo) = servo(Duration::from_secs(10), vec![vec![]]);
         let started = Instant::now();
         assert!(!ping_listed(&mut link, 3, timeout));
         assert!(started.elapsed() >= LISTED_RETRY_PAUSE);
