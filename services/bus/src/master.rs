@@ -543,8 +543,13 @@ impl BusMaster {
         let margin = Duration::from_secs_f64(hexapod_dynamixel::bus_timing::TICK_MARGIN_S);
         let mut tried = [false; NUM_JOINTS];
         'reads: for joint in self.read_order() {
-            // A failed read is retried once on the same terms.
-            for _attempt in 0..2 {
+            // A failed read is retried once on the same terms, unless the
+            // servo is already reported gone: each try costs it a whole
+            // reply timeout, and at 16 ms latency two would eat the tick
+            // every other servo is read in. One try a tick still sees it
+            // come back.
+            let tries = if self.reported_gone[joint] { 1 } else { 2 };
+            for _attempt in 0..tries {
                 let started = Instant::now();
                 if started + self.read_worst_case() + margin > deadline {
                     break 'reads;
@@ -823,7 +828,7 @@ mod tests {
     }
 
     #[test]
-    fn only_ticks_that_tried_a_servo_count_towards_gone() {
+    fn a_servo_is_gone_after_five_tried_ticks_then_tried_once_a_tick() {
         let robot = RobotModel::default();
         let id = robot.servo_id(17);
         let rig = rig("gone", Faults::default(), |_| {});
@@ -853,6 +858,20 @@ mod tests {
             master.tick(Some(&it), within(40));
         }
         assert!(master.reported_gone[17]);
+        // Once gone it is tried once a tick, not twice, and a reply that
+        // comes back is taken.
+        let (_, report) = master.tick(Some(&it), within(40));
+        assert!(report.read_attempts >= 2, "{report:?}");
+        assert_eq!(report.failed_reads, 1, "{report:?}");
+        rig.chain
+            .lock()
+            .unwrap()
+            .servo_mut(id)
+            .unwrap()
+            .set(reg::STATUS_RETURN_LEVEL, 2);
+        let (state, _) = master.tick(Some(&it), within(40));
+        assert!(state.servos[17].fresh.get());
+        assert!(!master.reported_gone[17]);
     }
 
     #[test]
