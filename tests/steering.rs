@@ -41,7 +41,7 @@ fn the_operator_steers_the_adaptive_gait_round_a_left_turn_over_rough_ground() {
 fn a_course_with_waypoints_repeats_tick_for_tick_however_busy_the_machine() {
     // The operator's commands are stamped with the truth's ticks and waited
     // for (lockstep), so a run beside two spinning threads is the same trial.
-    let (quiet, _) = common::run_trial(SHORT_TURN_COURSE, "adaptive", &[]);
+    let (quiet, quiet_log) = common::run_trial(SHORT_TURN_COURSE, "adaptive", &[]);
     let stop = Arc::new(AtomicBool::new(false));
     let hogs: Vec<_> = (0..2)
         .map(|_| {
@@ -54,7 +54,7 @@ fn a_course_with_waypoints_repeats_tick_for_tick_however_busy_the_machine() {
             })
         })
         .collect();
-    let (busy, _) = common::run_trial(SHORT_TURN_COURSE, "adaptive", &[]);
+    let (busy, busy_log) = common::run_trial(SHORT_TURN_COURSE, "adaptive", &[]);
     stop.store(true, Ordering::Relaxed);
     for hog in hogs {
         hog.join().unwrap();
@@ -72,6 +72,22 @@ fn a_course_with_waypoints_repeats_tick_for_tick_however_busy_the_machine() {
         "yaw_drift_deg_per_m",
         "waypoints_passed",
     ] {
-        assert_eq!(quiet[key], busy[key], "{key}: quiet {quiet}\nbusy {busy}");
+        assert_eq!(
+            quiet[key],
+            busy[key],
+            "{key}: quiet {quiet}\nbusy {busy}\nwaits missed, quiet:\n{}\nbusy:\n{}",
+            peer_lines(&quiet_log),
+            peer_lines(&busy_log)
+        );
     }
+}
+
+/// The gait's lines about peers that missed a lockstep wait (or came back):
+/// what would make a busy run differ.
+fn peer_lines(gait_log: &str) -> String {
+    gait_log
+        .lines()
+        .filter(|l| l.contains("no answer from") || l.contains("answers again"))
+        .collect::<Vec<_>>()
+        .join("\n")
 }

@@ -131,6 +131,11 @@ pub struct Judge {
     /// End the trial as a failure once stuck (benchmarks), rather than
     /// waiting for the time limit.
     end_when_stuck: bool,
+    /// The verdict was reached: later ticks are not judged. (The simulator
+    /// may run a tick or two past it before the trial stops it, and how
+    /// many depends on how busy the machine is: judged, they made a busy
+    /// run's report differ from a quiet one's.)
+    decided: bool,
 }
 
 /// Gaps listed by number in the failure reason; the rest are counted.
@@ -174,6 +179,7 @@ impl Judge {
             progress_mark: None,
             stuck: false,
             end_when_stuck: false,
+            decided: false,
         }
     }
 
@@ -194,6 +200,9 @@ impl Judge {
     /// Takes one tick of truth; true if it was a new tick. The truth's tick
     /// is its sequence number: a tick skipped is recorded as a gap.
     pub fn observe(&mut self, truth: &SimTruth) -> bool {
+        if self.decided {
+            return false;
+        }
         if self.new_run_expected && self.last_tick.is_some_and(|t| truth.tick <= t) {
             // A restarted simulator: a new world from its first tick on.
             // Its clock starts again; the trial's does not.
@@ -269,6 +278,7 @@ impl Judge {
                 self.stuck = true;
             }
         }
+        self.decided = self.outcome().is_some();
         true
     }
 
@@ -702,21 +712,23 @@ mod tests {
     fn yaw_drift_and_lateral_error_at_the_goal_line_from_the_truth() {
         let mut j = judge(true);
         // 1 m straight ahead while the heading drifts to 0.5 deg, ending
-        // 2 cm to the right; after the goal line it goes on drifting.
+        // 2 cm to the right; after the goal line it goes on drifting, which
+        // is not judged (the trial has ended there).
         for tick in 0..=100 {
             let s = tick as f64 / 100.0;
             j.observe(&at(tick, s, -0.02 * s, 0.5 * s));
         }
         assert!(j.outcome().unwrap().success);
-        j.observe(&at(101, 1.01, -0.05, 0.5));
+        assert!(!j.observe(&at(101, 1.01, -0.05, 0.5)));
         let r = j.report("flat", "adaptive", j.outcome().unwrap(), 1.0);
         assert!(
             (r.lateral_error_m + 0.02).abs() < 1e-9,
             "{}",
             r.lateral_error_m
         );
-        // Path: 1.0002 m to the line in 1 cm moves, then 3.2 cm more.
-        let path = (1.0f64 + 0.02 * 0.02).sqrt() + 0.01f64.hypot(0.03);
+        assert!((r.distance_m - 1.0).abs() < 1e-9, "{}", r.distance_m);
+        // Path: 1.0002 m to the line in 1 cm moves.
+        let path = (1.0f64 + 0.02 * 0.02).sqrt();
         assert!((r.path_m - path).abs() < 1e-6, "{}", r.path_m);
         assert!((r.yaw_drift_deg_per_m - 0.5 / path).abs() < 1e-6);
         assert_eq!(r.waypoints_passed, "0/0");
@@ -819,7 +831,8 @@ mod tests {
             "{}",
             r.lateral_error_m
         );
-        assert!((r.distance_m - 0.55).abs() < 1e-9, "{}", r.distance_m);
+        // Judged up to the tick that crossed the goal line, y = 0.50 m.
+        assert!((r.distance_m - 0.50).abs() < 1e-9, "{}", r.distance_m);
         assert!((r.yaw_drift_deg_per_m - 1.0 / r.path_m).abs() < 1e-6);
     }
 
@@ -830,7 +843,7 @@ mod tests {
     #[test]
     fn a_gap_in_the_ticks_fails_a_lockstep_trial_naming_the_ticks() {
         let mut j = judge(true);
-        for tick in [0, 1, 2, 5, 6, 8] {
+        for tick in [0, 1, 2, 5] {
             assert!(j.observe(&truth(tick)));
         }
         let outcome = j.outcome().expect("a verdict");
@@ -838,11 +851,25 @@ mod tests {
         assert!(
             outcome
                 .reason
-                .starts_with("the truth of 3 ticks never reached the judge (ticks 3-4, 7)"),
+                .starts_with("the truth of 2 ticks never reached the judge (ticks 3-4)"),
             "{}",
             outcome.reason
         );
-        assert_eq!(j.report("flat", "adaptive", outcome, 1.0).missed_ticks, 3);
+        // The trial ends there: later ticks are not judged.
+        assert!(!j.observe(&truth(6)));
+        assert_eq!(j.report("flat", "adaptive", outcome, 1.0).missed_ticks, 2);
+        // In real time a gap is no verdict: every gap is counted and named.
+        let mut j = judge(false);
+        for tick in [0, 1, 2, 5, 6, 8] {
+            assert!(j.observe(&truth(tick)));
+        }
+        assert!(j.outcome().is_none());
+        assert!(
+            j.missed_reason()
+                .starts_with("the truth of 3 ticks never reached the judge (ticks 3-4, 7)"),
+            "{}",
+            j.missed_reason()
+        );
     }
 
     #[test]
