@@ -587,7 +587,15 @@ impl GoalJumps {
 /// Ground truth of every tick as CSV: time, body pose (roll/pitch/yaw in
 /// degrees), foot contacts and normal forces, femur torques, how far each
 /// foot slid in the tick and where it is (x, y), and the fewest feet down
-/// in any physics step of the tick.
+/// in any physics step of the tick; last, the servo side's newest tick
+/// when the judge took it (`servo_tick`, empty before the first).
+///
+/// Why the last column: through the bus the bus master counts its own
+/// ticks, which start later than the simulator's (60 ticks apart in a
+/// stairs trial), and the gait's and contact detector's logs use the bus
+/// master's. Joined on `tick`, a log line lands a couple of seconds off
+/// its truth; joined on `servo_tick`, within a tick. In lockstep the two
+/// agree to a tick.
 pub struct TruthCsv {
     out: std::io::BufWriter<std::fs::File>,
 }
@@ -604,12 +612,12 @@ impl TruthCsv {
                 ",{leg}_contact,{leg}_force_n,{leg}_femur_torque_nm,{leg}_slip_mm,{leg}_x_m,{leg}_y_m"
             ));
         }
-        header.push_str(",fewest_feet_down");
+        header.push_str(",fewest_feet_down,servo_tick");
         writeln!(out, "{header}").map_err(|e| e.to_string())?;
         Ok(Self { out })
     }
 
-    pub fn write(&mut self, t: &SimTruth) -> Result<(), String> {
+    pub fn write(&mut self, t: &SimTruth, servo_tick: Option<u64>) -> Result<(), String> {
         use std::io::Write;
         let [x, y, z, w] = t.body_orientation_xyzw;
         let (roll, pitch, yaw) =
@@ -636,6 +644,10 @@ impl TruthCsv {
             ));
         }
         line.push_str(&format!(",{}", t.fewest_feet_down));
+        line.push(',');
+        if let Some(servo_tick) = servo_tick {
+            line.push_str(&servo_tick.to_string());
+        }
         writeln!(self.out, "{line}").map_err(|e| e.to_string())
     }
 }
@@ -834,6 +846,28 @@ mod tests {
         // Judged up to the tick that crossed the goal line, y = 0.50 m.
         assert!((r.distance_m - 0.50).abs() < 1e-9, "{}", r.distance_m);
         assert!((r.yaw_drift_deg_per_m - 1.0 / r.path_m).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_truth_csv_notes_the_servo_sides_tick_in_its_last_column() {
+        let path = std::env::temp_dir().join(format!("truth-csv-{}.csv", std::process::id()));
+        let mut csv = TruthCsv::create(&path).unwrap();
+        csv.write(&truth(3), None).unwrap();
+        csv.write(&truth(64), Some(4)).unwrap();
+        drop(csv);
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        let lines: Vec<Vec<&str>> = text.lines().map(|l| l.split(',').collect()).collect();
+        assert_eq!(lines.len(), 3);
+        // Every row as long as the header; the truth's tick first, the
+        // servo side's last (empty before any state came).
+        assert!(lines.iter().all(|l| l.len() == lines[0].len()));
+        assert_eq!(
+            (lines[0][0], *lines[0].last().unwrap()),
+            ("tick", "servo_tick")
+        );
+        assert_eq!((lines[1][0], *lines[1].last().unwrap()), ("3", ""));
+        assert_eq!((lines[2][0], *lines[2].last().unwrap()), ("64", "4"));
     }
 
     fn judge(lockstep: bool) -> Judge {

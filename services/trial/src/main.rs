@@ -378,6 +378,7 @@ pub(crate) fn run_one(
     // What the servos report (not the truth): their Alarm Shutdowns.
     let servo_states = ipc.input(&topics::SERVO_STATE).map_err(|e| e.to_string())?;
     let mut shutdowns = judge::Shutdowns::default();
+    let mut servo_tick: Option<u64> = None;
     // On a course with waypoints an operator steers; elsewhere the robot
     // walks straight ahead on its own and nothing is sent.
     let mut operator = operator::Operator::for_course(&scenario, !args.bus.via_bus);
@@ -415,11 +416,18 @@ pub(crate) fn run_one(
                 break Err("interrupted".to_string());
             }
         }
+        // The servo states first: the truth CSV notes the servo side's
+        // newest tick beside each truth.
+        while let Some(state) = servo_states.next().map_err(|e| e.to_string())? {
+            shutdowns.observe(&state);
+            jumps.observe_state(&state);
+            servo_tick = Some(state.tick);
+        }
         let mut progressed = false;
         while let Some(truth) = truths.next().map_err(|e| e.to_string())? {
             let new = judge.observe(&truth);
             if let (true, Some(csv)) = (new, csv.as_mut()) {
-                csv.write(&truth)?;
+                csv.write(&truth, servo_tick)?;
             }
             if let (true, Some(op)) = (new, operator.as_mut()) {
                 if let Some(command) = op.steer(&truth) {
@@ -437,10 +445,6 @@ pub(crate) fn run_one(
         }
         while let Some(command) = commands.next().map_err(|e| e.to_string())? {
             jumps.observe(&command);
-        }
-        while let Some(state) = servo_states.next().map_err(|e| e.to_string())? {
-            shutdowns.observe(&state);
-            jumps.observe_state(&state);
         }
         if progressed {
             last_progress = Instant::now();
