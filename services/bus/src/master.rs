@@ -564,7 +564,6 @@ impl BusMaster {
                     break;
                 }
                 report.failed_reads += 1;
-                self.readings[joint].unresponsive = true.into();
             }
         }
         report.reads = self.readings.iter().filter(|r| r.fresh.get()).count();
@@ -701,6 +700,7 @@ impl BusMaster {
                         self.joint_name(j)
                     );
                     self.reported_gone[j] = true;
+                    self.readings[j].unresponsive = true.into();
                 }
             }
         }
@@ -840,9 +840,10 @@ mod tests {
             .servo_mut(id)
             .unwrap()
             .set(reg::STATUS_RETURN_LEVEL, 0);
-        // One tick reads it (both tries fail)...
+        // One tick reads it (both tries fail): no news yet.
         let (state, _) = master.tick(Some(&hold(&master, &[17])), within(40));
-        assert!(state.servos[17].unresponsive.get());
+        assert!(!state.servos[17].fresh.get());
+        assert!(!state.servos[17].unresponsive.get());
         // ...then ticks too short to reach it: no news about it.
         let others = hold(&master, &[0, 1, 2]);
         for _ in 0..GONE_AFTER_FAILED_TICKS + 2 {
@@ -854,8 +855,13 @@ mod tests {
         );
         // Five ticks in a row that tried it and got no reply: gone.
         let it = hold(&master, &[17]);
-        for _ in 1..GONE_AFTER_FAILED_TICKS {
-            master.tick(Some(&it), within(40));
+        for tried in 2..=GONE_AFTER_FAILED_TICKS {
+            let (state, _) = master.tick(Some(&it), within(40));
+            // The state says so with the log line, not before.
+            assert_eq!(
+                state.servos[17].unresponsive.get(),
+                tried == GONE_AFTER_FAILED_TICKS
+            );
         }
         assert!(master.reported_gone[17]);
         // Once gone it is tried once a tick, not twice, and a reply that
@@ -871,6 +877,7 @@ mod tests {
             .set(reg::STATUS_RETURN_LEVEL, 2);
         let (state, _) = master.tick(Some(&it), within(40));
         assert!(state.servos[17].fresh.get());
+        assert!(!state.servos[17].unresponsive.get());
         assert!(!master.reported_gone[17]);
     }
 

@@ -129,7 +129,10 @@ pub struct ServoReading {
     pub fresh: Flag,
     /// The servo's torque is enabled.
     pub torque_enabled: Flag,
-    /// The servo did not answer its last read (timeout or corrupt reply).
+    /// The servo stopped answering: no good reply in several ticks in a
+    /// row that tried to read it (the bus master's "stopped answering"; a
+    /// single lost reply is line noise and is not this), or it was missing
+    /// at start. Cleared by its next good reply.
     pub unresponsive: Flag,
 }
 

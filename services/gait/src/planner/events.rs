@@ -47,8 +47,8 @@ pub enum PlannerEvent {
         pressed_m: f64,
         action: &'static str,
     },
-    /// A servo reported a sagging supply or overheating: walking stops and
-    /// the body is lowered onto the ground.
+    /// A servo reported a sagging supply or overheating, or stopped
+    /// answering: walking stops and the body is lowered onto the ground.
     HealthStop {
         tick: u64,
         servo_id: u8,

@@ -1,8 +1,11 @@
 //! Health while walking: when a servo reports a supply below the robot
 //! file's minimum, a temperature at or above its limit, or the input-voltage
-//! or overheating error bit, walking stops and the body is lowered onto the
-//! ground, slowly, with every foot kept where it is, then held there with
-//! torque on (a robot whose servos give out mid-stride would collapse).
+//! or overheating error bit, or stops answering altogether, walking stops
+//! and the body is lowered onto the ground, slowly, with every foot kept
+//! where it is, then held there with torque on (a robot whose servos give
+//! out mid-stride would collapse; one whose servo no longer answers walks
+//! blind on that leg, which may hang in the air for want of a contact, or
+//! be limp).
 //!
 //! Overload is different: a servo that could not hold its load has shut its
 //! output off (Alarm Shutdown) and reports the overload bit until its torque
@@ -30,6 +33,8 @@ pub enum HealthFault {
     Overheated { temperature_c: u8 },
     /// The servo's own input-voltage or overheating error bits.
     ErrorBits { bits: u8 },
+    /// The servo stopped answering its reads (`ServoReading::unresponsive`).
+    NoAnswer,
 }
 
 impl fmt::Display for HealthFault {
@@ -38,9 +43,18 @@ impl fmt::Display for HealthFault {
             HealthFault::LowVoltage { volts } => write!(f, "supply {volts:.1} V"),
             HealthFault::Overheated { temperature_c } => write!(f, "temperature {temperature_c} C"),
             HealthFault::ErrorBits { bits } => write!(f, "error bits {bits:#04x}"),
+            HealthFault::NoAnswer => write!(f, "no answer to its reads"),
         }
     }
 }
+
+/// Ticks in a row a servo must have stopped answering (1 s) before the
+/// walk stops for it. The bus master reports a servo gone after 5 ticks
+/// that tried it without a good reply, and on a slow host that happens to
+/// a healthy servo: in the 16 ms via-bus benchmark on b98f63c, while the
+/// machine overran 131 ticks, the swing femur was reported gone and
+/// answered again soon after. A servo whose cable came loose stays gone.
+pub(super) const STOP_AFTER_UNANSWERED_TICKS: u32 = 30;
 
 /// A foot this much above the lowest is in the air (the swing leg).
 const AIRBORNE_M: f64 = 0.01;
@@ -73,12 +87,28 @@ pub(super) struct Relief {
 }
 
 impl Planner {
-    /// The first fresh reading, in joint order, that stops the walk.
+    /// Counts, per servo, the ticks in a row its state says it stopped
+    /// answering (every tick, whatever the stage).
+    pub(super) fn count_unanswered(&mut self, state: &ServoState) {
+        for (count, r) in self.unanswered_ticks.iter_mut().zip(&state.servos) {
+            *count = if r.unresponsive.get() {
+                count.saturating_add(1)
+            } else {
+                0
+            };
+        }
+    }
+
+    /// The first servo, in joint order, that stopped answering for
+    /// `STOP_AFTER_UNANSWERED_TICKS` or whose fresh reading stops the walk.
     pub(super) fn health_fault(&self, state: &ServoState) -> Option<(usize, HealthFault)> {
         let limits = &self.robot.servo;
         let health_bits = StatusError::INPUT_VOLTAGE | StatusError::OVERHEATING;
         (0..NUM_JOINTS).find_map(|j| {
             let r = &state.servos[j];
+            if self.unanswered_ticks[j] >= STOP_AFTER_UNANSWERED_TICKS {
+                return Some((j, HealthFault::NoAnswer));
+            }
             if !r.fresh.get() {
                 return None;
             }
@@ -218,7 +248,7 @@ impl Planner {
 mod tests {
     use super::super::test_support::*;
     use super::super::*;
-    use super::HealthFault;
+    use super::{HealthFault, STOP_AFTER_UNANSWERED_TICKS};
     use hexapod_dynamixel::protocol::StatusError;
     use hexapod_ipc::wire::Flag;
 
@@ -269,6 +299,30 @@ mod tests {
         );
         // Other error bits (overload) are not a health stop.
         state.servos[2].status_error_bits = StatusError::OVERLOAD;
+        assert_eq!(p.health_fault(&state), None);
+    }
+
+    #[test]
+    fn a_servo_that_stopped_answering_for_a_second_stops_the_walk() {
+        let (mut p, mut state) = walking();
+        // Not read this tick: no news.
+        state.servos[11].fresh = false.into();
+        p.count_unanswered(&state);
+        assert_eq!(p.health_fault(&state), None);
+        // Reported gone: the walk goes on a second (a slow host's hiccup
+        // passes), then stops.
+        state.servos[11].unresponsive = true.into();
+        for _ in 1..STOP_AFTER_UNANSWERED_TICKS {
+            p.count_unanswered(&state);
+            assert_eq!(p.health_fault(&state), None);
+        }
+        p.count_unanswered(&state);
+        assert_eq!(p.health_fault(&state), Some((11, HealthFault::NoAnswer)));
+        // Answering again before that starts the count afresh.
+        state.servos[11].unresponsive = false.into();
+        p.count_unanswered(&state);
+        state.servos[11].unresponsive = true.into();
+        p.count_unanswered(&state);
         assert_eq!(p.health_fault(&state), None);
     }
 

@@ -364,6 +364,9 @@ pub struct Planner {
     /// Overload reliefs of each leg since its foot last landed (see
     /// `health`: each one puts the foot back higher).
     reliefs_since_step: [u32; NUM_LEGS],
+    /// Ticks in a row each servo's state has said it stopped answering
+    /// (see `health`).
+    unanswered_ticks: [u32; NUM_JOINTS],
     /// How far above the ground the standing feet expected each leg last
     /// landed (m, 0 where it landed at or below it): its next fast descent
     /// ends that much higher (see `lowering::MAX_GROUND_LEAD_M`).
@@ -413,6 +416,7 @@ impl Planner {
             lift_eased: false,
             relief: None,
             reliefs_since_step: [0; NUM_LEGS],
+            unanswered_ticks: [0; NUM_JOINTS],
             ground_lead_m: [0.0; NUM_LEGS],
             suspected_since_lift: [false; NUM_LEGS],
             steering: command::Steering::new(
@@ -490,6 +494,7 @@ impl Planner {
         self.steering.now_tick = tick;
         self.odometry_tick(state);
         self.note_femur_readings(state);
+        self.count_unanswered(state);
         // Whether the contact detector has a calibration: its own word when
         // it speaks (it may have restarted without one), else whether its
         // calibration message is here.
