@@ -81,10 +81,9 @@ pub struct BusMaster {
     /// when they differ.
     torque_limit_units: [u16; NUM_JOINTS],
     last_error_bits: [u8; NUM_JOINTS],
-    /// Consecutive ticks in which a servo was tried and did not answer.
+    /// Consecutive ticks in which a servo was tried and did not answer
+    /// (from `GONE_AFTER_FAILED_TICKS` on it is reported gone: `gone`).
     failed_ticks: [u32; NUM_JOINTS],
-    /// Servos reported as gone (after `GONE_AFTER_FAILED_TICKS` failed ticks).
-    reported_gone: [bool; NUM_JOINTS],
     pub tick: u64,
     command_tick: u64,
     started: Instant,
@@ -134,7 +133,6 @@ impl BusMaster {
             torque_limit_units: [configured_limit_units; NUM_JOINTS],
             last_error_bits: [0; NUM_JOINTS],
             failed_ticks: [0; NUM_JOINTS],
-            reported_gone: [false; NUM_JOINTS],
             tick: 0,
             command_tick: NEVER,
             started: Instant::now(),
@@ -548,7 +546,7 @@ impl BusMaster {
             // reply timeout, and at 16 ms latency two would eat the tick
             // every other servo is read in. One try a tick still sees it
             // come back.
-            let tries = if self.reported_gone[joint] { 1 } else { 2 };
+            let tries = if self.gone(joint) { 1 } else { 2 };
             for _attempt in 0..tries {
                 let started = Instant::now();
                 if started + self.read_worst_case() + margin > deadline {
@@ -674,6 +672,12 @@ impl BusMaster {
         }
     }
 
+    /// Whether a servo has been reported gone: tried in
+    /// `GONE_AFTER_FAILED_TICKS` ticks in a row without a good reply.
+    fn gone(&self, joint: usize) -> bool {
+        self.failed_ticks[joint] >= GONE_AFTER_FAILED_TICKS
+    }
+
     /// Error bits and unresponsive servos, logged once per change.
     fn log_changes(&mut self, tried: &[bool; NUM_JOINTS]) {
         for (j, &tried) in tried.iter().enumerate() {
@@ -687,9 +691,8 @@ impl BusMaster {
                 self.last_error_bits[j] = bits;
             }
             if self.readings[j].fresh.get() {
-                if self.reported_gone[j] {
+                if self.gone(j) {
                     eprintln!("hexapod-bus: {} answers again", self.joint_name(j));
-                    self.reported_gone[j] = false;
                 }
                 self.failed_ticks[j] = 0;
             } else if tried {
@@ -699,7 +702,6 @@ impl BusMaster {
                         "hexapod-bus: {} stopped answering (no reply in {GONE_AFTER_FAILED_TICKS} ticks in a row that read it); the others go on",
                         self.joint_name(j)
                     );
-                    self.reported_gone[j] = true;
                     self.readings[j].unresponsive = true.into();
                 }
             }
@@ -849,10 +851,7 @@ mod tests {
         for _ in 0..GONE_AFTER_FAILED_TICKS + 2 {
             master.tick(Some(&others), within(3));
         }
-        assert!(
-            !master.reported_gone[17],
-            "reported gone after 1 failed tick"
-        );
+        assert!(!master.gone(17), "reported gone after 1 failed tick");
         // Five ticks in a row that tried it and got no reply: gone.
         let it = hold(&master, &[17]);
         for tried in 2..=GONE_AFTER_FAILED_TICKS {
@@ -863,7 +862,7 @@ mod tests {
                 tried == GONE_AFTER_FAILED_TICKS
             );
         }
-        assert!(master.reported_gone[17]);
+        assert!(master.gone(17));
         // Once gone it is tried once a tick, not twice, and a reply that
         // comes back is taken.
         let (_, report) = master.tick(Some(&it), within(40));
@@ -878,7 +877,7 @@ mod tests {
         let (state, _) = master.tick(Some(&it), within(40));
         assert!(state.servos[17].fresh.get());
         assert!(!state.servos[17].unresponsive.get());
-        assert!(!master.reported_gone[17]);
+        assert!(!master.gone(17));
     }
 
     #[test]

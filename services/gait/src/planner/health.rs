@@ -3,9 +3,8 @@
 //! or overheating error bit, or stops answering altogether, walking stops
 //! and the body is lowered onto the ground, slowly, with every foot kept
 //! where it is, then held there with torque on (a robot whose servos give
-//! out mid-stride would collapse; one whose servo no longer answers walks
-//! blind on that leg, which may hang in the air for want of a contact, or
-//! be limp).
+//! out mid-stride would collapse; without a servo's readings the gait
+//! walks blind on that leg).
 //!
 //! Overload is different: a servo that could not hold its load has shut its
 //! output off (Alarm Shutdown) and reports the overload bit until its torque
