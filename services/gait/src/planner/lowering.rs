@@ -7,7 +7,7 @@
 //! it. When every swing leg stands, the body moves.
 
 use super::pattern::{self, members};
-use super::{GaitKind, Planner, PlannerEvent, Stage, Step};
+use super::{GaitKind, Pattern, Planner, PlannerEvent, Stage, Step};
 use hexapod_ipc::messages::{ContactState, NEVER, ServoState};
 use hexapod_model::ax12;
 use hexapod_model::kinematics::JointKind;
@@ -96,7 +96,7 @@ impl Planner {
                 Some(until) if fast && foot.z - cfg.down_step_m > until => {
                     (foot.z - self.fast_step_m(leg, foot)).max(until)
                 }
-                _ => foot.z - cfg.down_step_m,
+                _ => foot.z - self.small_step_m(sensing, foot.z, expected_z),
             }
             .max(floor);
             let next = Vector3::new(foot.x, foot.y, next_z);
@@ -208,6 +208,20 @@ impl Planner {
             touched,
             femur_error_units: contact.map(|c| c.legs[leg.index()].femur_error_units),
         });
+    }
+
+    /// A small step down from a foot at `foot_z` over ground the standing
+    /// feet expect at `expected_z`: `down_step_below_plane_m` where a lone
+    /// sensing swing leg's step would take it below that plane, else
+    /// `down_step_m`.
+    fn small_step_m(&self, sensing: bool, foot_z: f64, expected_z: Option<f64>) -> f64 {
+        let cfg = &self.config;
+        let below = expected_z.is_some_and(|z| foot_z - cfg.down_step_m < z);
+        if sensing && below && self.pattern == Pattern::Pentapod {
+            cfg.down_step_below_plane_m
+        } else {
+            cfg.down_step_m
+        }
     }
 
     /// Where `leg`'s fast descent ends over ground expected at
@@ -421,6 +435,41 @@ mod tests {
                 ..
             }]
         ));
+    }
+
+    #[test]
+    fn a_lone_leg_feels_below_the_plane_of_the_standing_feet_in_half_steps() {
+        // The stance's own feet stand on the plane: the lone swing foot
+        // 1 mm above it steps a full small step until that step would take
+        // it below, then the finer one; a tripod's legs never do.
+        for (kind, fine) in [(GaitKind::Adaptive, true), (GaitKind::Tripod, false)] {
+            let (mut p, leg) = lowering(kind, 0.003);
+            if kind == GaitKind::Tripod {
+                p.swing = pattern::set_of(&[LegId::LF, LegId::LR, LegId::RM]);
+                p.feet[LegId::LR.index()].z += 0.003;
+                p.feet[LegId::RM.index()].z += 0.003;
+            }
+            let i = leg.index();
+            let plane_z = p
+                .standing_plane()
+                .expect("feet standing")
+                .height_at(p.feet[i].x, p.feet[i].y);
+            let down_step = p.config.down_step_m;
+            let fine_step = p.config.down_step_below_plane_m;
+            assert!((p.feet[i].z - plane_z - 0.003).abs() < 1e-9);
+            p.down(&now(11), 10, NONE, Some(&contact(11, None)), true);
+            // 3 mm above: a full step leaves it 0.5 mm above.
+            assert!((p.feet[i].z - (plane_z + 0.003 - down_step)).abs() < 1e-9);
+            let z = p.feet[i].z;
+            p.down(&now(12), 10, NONE, Some(&contact(12, None)), true);
+            let step = if fine { fine_step } else { down_step };
+            assert!((p.feet[i].z - (z - step)).abs() < 1e-9, "{kind:?}");
+            let z = p.feet[i].z;
+            p.down(&now(13), 10, NONE, Some(&contact(13, None)), true);
+            assert!((p.feet[i].z - (z - step)).abs() < 1e-9, "{kind:?}");
+        }
+        let config = GaitConfig::new(GaitKind::Adaptive);
+        assert!((config.down_step_below_plane_m * 2.0 - config.down_step_m).abs() < 1e-12);
     }
 
     #[test]

@@ -71,6 +71,19 @@ pub struct GaitConfig {
     pub forward_ticks: u32,
     /// Lowering per tick while feeling for the ground.
     pub down_step_m: f64,
+    /// Lowering per tick of a lone sensing swing leg (the pentapods') once
+    /// its foot goes below the plane of the standing feet. A contact is
+    /// declared two ticks or so after the touch (the read after the goal
+    /// write, the bus's pipeline delay at two reads a tick), and every step
+    /// made meanwhile is held as the foot's depth: the landing foot then
+    /// carried twice its share and lifted the body off its neighbours (flat
+    /// ground, randomised world 3: RR declared at 13 units of error 2.3 mm
+    /// below the plane, 10 N on it, three standing feet at 0 N). Half the
+    /// step halves that depth. Only below the plane, where a foot on
+    /// smooth ground meets it, so the descent above is as fast as before;
+    /// not for the ripple and tripod at 18 reads, whose contacts come a tick
+    /// sooner (there it slowed them and raised the rough ripple's peaks).
+    pub down_step_below_plane_m: f64,
     /// Lowering per tick while the foot is far above the plane of the
     /// standing feet (gaits paced by the servos' speed), at most: a step
     /// never turns the femur goal by more than `fast_down_max_femur_units`.
@@ -145,6 +158,7 @@ impl GaitConfig {
             up_ticks: 3,
             forward_ticks: 4,
             down_step_m: 0.0025,
+            down_step_below_plane_m: 0.00125,
             fast_down_step_m: 0.0075,
             fast_down_max_femur_units: 16.0,
             fast_down_clearance_m: 0.0075,
