@@ -440,7 +440,7 @@ mod tests {
     #[test]
     fn a_lone_leg_feels_below_the_plane_of_the_standing_feet_in_half_steps() {
         // The stance's own feet stand on the plane: the lone swing foot
-        // 1 mm above it steps a full small step until that step would take
+        // 3 mm above it steps a full small step until that step would take
         // it below, then the finer one; a tripod's legs never do.
         for (kind, fine) in [(GaitKind::Adaptive, true), (GaitKind::Tripod, false)] {
             let (mut p, leg) = lowering(kind, 0.003);
