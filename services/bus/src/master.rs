@@ -28,8 +28,23 @@ const LATENESS_QUANTILE: f64 = 0.9;
 /// The measured margin never grows past this (one descheduling of the
 /// process must not stop the reads for long).
 const MAX_LATE_MARGIN_S: f64 = 0.010;
+/// Tries of a start-up setting before a servo is declared to refuse it
+/// (`BusMaster::write_until_taken`).
+const SETTING_TRIES: usize = 3;
 
 pub use hexapod_dynamixel::bus_timing::SERVO_READ_LENGTH as READ_LENGTH;
+
+/// A setting a servo does not hold: the register, the value written, the
+/// value read back.
+type Mismatch = (reg::Register, u16, u16);
+
+/// A WRITE of one register's value (little-endian, the register's size).
+fn write_of(register: reg::Register, value: u16) -> Instruction {
+    Instruction::Write {
+        address: register.address,
+        data: value.to_le_bytes()[..usize::from(register.size)].to_vec(),
+    }
+}
 
 #[derive(Debug, Clone)]
 pub struct MasterConfig {
@@ -203,24 +218,9 @@ impl BusMaster {
         // and written only when it differs. A unicast WRITE waits for its
         // reply, so no two replies meet on the bus.
         for joint in (0..NUM_JOINTS).filter(|&j| present[j]) {
-            let id = self.robot.servo_id(joint);
             let delay = self.read_register(joint, reg::RETURN_DELAY_TIME)?;
-            if delay == u16::from(delay_units) {
-                continue;
-            }
-            let write = Instruction::Write {
-                address: reg::RETURN_DELAY_TIME.address,
-                data: vec![delay_units],
-            };
-            // A servo with status return level 0 or 1 does not answer a
-            // WRITE: the read-back below is what counts.
-            let _ = self.link.transact(id, &write, self.read_timeout);
-            let now = self.read_register(joint, reg::RETURN_DELAY_TIME)?;
-            if now != u16::from(delay_units) {
-                return Err(format!(
-                    "{} did not take its return delay: wrote {delay_units}, reads {now}",
-                    self.joint_name(joint)
-                ));
+            if delay != u16::from(delay_units) {
+                self.write_until_taken(joint, &[(reg::RETURN_DELAY_TIME, delay_units.into())])?;
             }
         }
         let writes: [(reg::Register, u16); 6] = [
@@ -232,55 +232,102 @@ impl BusMaster {
             (reg::PUNCH, servo.punch_units),
         ];
         // The same settings for every servo: broadcast (no replies, one
-        // packet each instead of 18 round trips), then read back.
+        // packet each instead of 18 round trips), then read back; a servo
+        // that missed one gets it again by unicast.
         for (register, value) in writes {
-            let data = value.to_le_bytes()[..usize::from(register.size)].to_vec();
-            let write = Instruction::Write {
-                address: register.address,
-                data,
-            };
             self.link
-                .send(BROADCAST_ID, &write)
+                .send(BROADCAST_ID, &write_of(register, value))
                 .map_err(|e| format!("configuring {}: {e}", register.name))?;
         }
-        // One read covers them all: compliance margins (26) to punch (48-49).
-        let first = reg::CW_COMPLIANCE_MARGIN.address;
-        let length = reg::PUNCH.address + reg::PUNCH.size - first;
         for joint in (0..NUM_JOINTS).filter(|&j| present[j]) {
-            let id = self.robot.servo_id(joint);
-            let (params, _) =
-                crate::query::read_bytes(&mut self.link, id, first, length, self.read_timeout)
-                    .map_err(|e| {
-                        format!(
-                            "reading back the settings of {}: {e}",
-                            self.joint_name(joint)
-                        )
-                    })?;
-            let value = |register: reg::Register| {
-                let at = usize::from(register.address - first);
-                let low = u16::from(params[at]);
-                if register.size == 2 {
-                    low | u16::from(params[at + 1]) << 8
-                } else {
-                    low
-                }
-            };
-            let wrong: Vec<String> = writes
-                .iter()
-                .filter(|(register, want)| value(*register) != *want)
-                .map(|(register, want)| {
-                    format!("{} wrote {want}, reads {}", register.name, value(*register))
-                })
-                .collect();
+            let wrong = self.settings_not_taken(joint, &writes)?;
             if !wrong.is_empty() {
-                return Err(format!(
-                    "{} did not take its settings: {}",
-                    self.joint_name(joint),
-                    wrong.join("; ")
-                ));
+                let retry: Vec<_> = wrong.iter().map(|&(r, want, _)| (r, want)).collect();
+                self.write_until_taken(joint, &retry)?;
             }
         }
         Ok(())
+    }
+
+    /// Writes `writes` to a joint's servo by unicast and reads them back,
+    /// up to `SETTING_TRIES` times. A try is repeated because a WRITE that
+    /// noise corrupted is ignored by the servo, and because Protocol 1.0 has
+    /// no sequence numbers: a reply late past its deadline is taken for the
+    /// next request's, so one read-back may show the value from before the
+    /// write (CI on a slow host: "did not take its return delay: wrote 0,
+    /// reads 250" once, on a chain that had taken it). The pause before a
+    /// new try lets such late replies arrive and be drained. A servo that
+    /// refuses (its Lock is set, say) still fails start-up, naming what it
+    /// holds.
+    fn write_until_taken(
+        &mut self,
+        joint: usize,
+        writes: &[(reg::Register, u16)],
+    ) -> Result<(), String> {
+        let id = self.robot.servo_id(joint);
+        let mut wrong: Vec<Mismatch> = writes.iter().map(|&(r, v)| (r, v, v)).collect();
+        for attempt in 0..SETTING_TRIES {
+            if attempt > 0 {
+                std::thread::sleep(crate::query::LISTED_RETRY_PAUSE);
+            }
+            for &(register, value, _) in &wrong {
+                // A servo with status return level 0 or 1 does not answer a
+                // WRITE: the read-back is what counts.
+                let _ = self
+                    .link
+                    .transact(id, &write_of(register, value), self.read_timeout);
+            }
+            wrong = self.settings_not_taken(joint, writes)?;
+            if wrong.is_empty() {
+                return Ok(());
+            }
+        }
+        let list: Vec<String> = wrong
+            .iter()
+            .map(|(register, want, now)| format!("{} wrote {want}, reads {now}", register.name))
+            .collect();
+        Err(format!(
+            "{} did not take its settings after {SETTING_TRIES} tries: {}",
+            self.joint_name(joint),
+            list.join("; ")
+        ))
+    }
+
+    /// The settings of `writes` a joint's servo does not hold, read back in
+    /// one READ over their span.
+    fn settings_not_taken(
+        &mut self,
+        joint: usize,
+        writes: &[(reg::Register, u16)],
+    ) -> Result<Vec<Mismatch>, String> {
+        let id = self.robot.servo_id(joint);
+        let first = writes.iter().map(|(r, _)| r.address).min().unwrap_or(0);
+        let end = writes
+            .iter()
+            .map(|(r, _)| r.address + r.size)
+            .max()
+            .unwrap_or(0);
+        let (params, _) =
+            crate::query::read_bytes(&mut self.link, id, first, end - first, self.read_timeout)
+                .map_err(|e| {
+                    format!(
+                        "reading back the settings of {}: {e}",
+                        self.joint_name(joint)
+                    )
+                })?;
+        let value = |register: reg::Register| {
+            let at = usize::from(register.address - first);
+            if register.size == 2 {
+                crate::query::word(&params, at)
+            } else {
+                u16::from(params[at])
+            }
+        };
+        Ok(writes
+            .iter()
+            .map(|&(register, want)| (register, want, value(register)))
+            .filter(|&(_, want, now)| now != want)
+            .collect())
     }
 
     /// One register of a joint's servo, at start-up
@@ -794,8 +841,13 @@ mod tests {
         let rig = rig("stamp", Faults::default(), |_| {});
         let mut master = start(&rig).unwrap();
         let listed = [1u8, 4, 7];
-        let (state, report) = master.tick(Some(&hold(&master, &listed)), within(20));
-        assert!(report.reads >= listed.len(), "{report:?}");
+        // Three reads of 1 ms fit a 20 ms tick many times over; a host that
+        // stalls for the whole tick gets two more.
+        let command = hold(&master, &listed);
+        let (state, _) = (0..3)
+            .map(|_| master.tick(Some(&command), within(20)))
+            .find(|(_, report)| report.reads >= listed.len() && report.failed_reads == 0)
+            .expect("three ticks of 20 ms without three reads");
         let stamps: Vec<u32> = listed
             .iter()
             .map(|&j| state.servos[usize::from(j)].sampled_after_goal_us)
@@ -865,9 +917,19 @@ mod tests {
         assert!(master.gone(17));
         // Once gone it is tried once a tick, not twice, and a reply that
         // comes back is taken.
-        let (_, report) = master.tick(Some(&it), within(40));
-        assert!(report.read_attempts >= 2, "{report:?}");
-        assert_eq!(report.failed_reads, 1, "{report:?}");
+        // (A host stall can fail other reads of a tick at their deadline:
+        // one of three ticks with exactly one failure among several reads
+        // shows it, as a servo tried twice fails twice in every tick.)
+        let reports: Vec<TickReport> = (0..3)
+            .map(|_| master.tick(Some(&it), within(40)).1)
+            .collect();
+        assert!(
+            reports.iter().all(|r| r.failed_reads >= 1)
+                && reports
+                    .iter()
+                    .any(|r| r.read_attempts >= 2 && r.failed_reads == 1),
+            "{reports:?}"
+        );
         rig.chain
             .lock()
             .unwrap()
@@ -1004,6 +1066,42 @@ mod tests {
             "{failed} of {attempts} reads failed"
         );
         assert!(reads > 5, "{reads} reads in three ticks");
+    }
+
+    #[test]
+    fn settings_lost_on_the_line_are_written_again_until_taken() {
+        let robot = RobotModel::default();
+        // Every 5th request lost: some return-delay WRITEs and some of the
+        // six broadcast settings never reach their servos.
+        let faults = Faults {
+            lose_request_every: Some(5),
+            ..Faults::default()
+        };
+        let rig = rig("lost", faults, |_| {});
+        drop(start(&rig).expect("start-up through lost requests"));
+        let chain = rig.chain.lock().unwrap();
+        let servo = &robot.servo;
+        for j in 0..NUM_JOINTS {
+            let s = chain.servos.iter().find(|s| s.id() == robot.servo_id(j));
+            let s = s.unwrap();
+            assert_eq!(s.get(reg::RETURN_DELAY_TIME), 0, "joint {j}");
+            assert_eq!(
+                s.get(reg::CW_COMPLIANCE_MARGIN),
+                servo.compliance_margin_units,
+                "joint {j}"
+            );
+            assert_eq!(
+                s.get(reg::CCW_COMPLIANCE_SLOPE),
+                servo.compliance_slope_units,
+                "joint {j}"
+            );
+            assert_eq!(
+                s.get(reg::TORQUE_LIMIT),
+                servo.torque_limit_units,
+                "joint {j}"
+            );
+            assert_eq!(s.get(reg::PUNCH), servo.punch_units, "joint {j}");
+        }
     }
 
     #[test]

@@ -93,6 +93,10 @@ struct Args {
     /// every Nth reply.
     #[arg(long, value_name = "N")]
     fault_noise_every: Option<u32>,
+    /// Fault injection: every Nth request is lost on the line (the servo
+    /// ignores it, as it ignores a packet noise corrupted).
+    #[arg(long, value_name = "N")]
+    fault_lose_request_every: Option<u32>,
     /// Supply voltage the virtual chain's servos see (default 12 V).
     #[arg(long, value_name = "VOLTS")]
     supply_voltage_v: Option<f64>,
@@ -268,6 +272,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
             vanish: args.fault_vanish.clone(),
             error_bits: args.fault_error_bits.clone(),
             noise_every: args.fault_noise_every,
+            lose_request_every: args.fault_lose_request_every,
             supply_voltage_v: args.supply_voltage_v,
             supply_sag: args.fault_supply_sag_at,
         };

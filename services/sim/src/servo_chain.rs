@@ -37,6 +37,10 @@ pub struct Faults {
     /// Before every Nth reply, a burst of line noise ending in a corrupt
     /// frame (counted over all replies).
     pub noise_every: Option<u32>,
+    /// Lose every Nth request on the line (counted over all decoded
+    /// requests, broadcasts and SYNC_WRITEs too): the servo it was for
+    /// ignores it, as a real servo ignores a packet noise corrupted.
+    pub lose_request_every: Option<u32>,
     /// Supply voltage the servos see instead of the nominal 12 V (a flat
     /// battery, a sagging supply).
     pub supply_voltage_v: Option<f64>,
@@ -150,6 +154,7 @@ fn run_chain(
     let mut decoder = Decoder::new();
     let mut buf = [0u8; 512];
     let mut replies: u32 = 0;
+    let mut requests: u32 = 0;
     {
         let mut c = chain.lock().expect("chain lock");
         for &(id, bits) in &faults.error_bits {
@@ -181,6 +186,13 @@ fn run_chain(
             // A real servo ignores a packet it cannot decode.
             let Ok(frame) = frame else { continue };
             if std::mem::take(&mut garbled_next) {
+                continue;
+            }
+            requests += 1;
+            if faults
+                .lose_request_every
+                .is_some_and(|n| n > 0 && requests.is_multiple_of(n))
+            {
                 continue;
             }
             let request_len = frame.params.len() + 6;
