@@ -195,6 +195,8 @@ struct LegTrack {
     foot_body_m: [f32; 3],
     /// Goal of the previous tick (for the goal's step per tick).
     previous_goal_units: Option<u16>,
+    /// The goal's step of the previous tick, in units (0 at the first).
+    previous_step_units: f64,
     /// This down phase had begun before the detector saw the walk.
     joined_late: bool,
     /// Free-air readings of this down phase after the ignored ones:
@@ -209,6 +211,9 @@ struct LegTrack {
     suspect_error: f64,
     suspect_tick: u64,
     suspect_on_guess: bool,
+    /// The suspect reading was taken under a goal that had just stopped
+    /// (`track`'s `settling`).
+    suspect_settling: bool,
 }
 
 /// The error a leg moving in free air shows now, from this down phase's
@@ -418,6 +423,7 @@ impl Detector {
                 joined_late: joining,
                 contact_tick: NEVER,
                 previous_goal_units: t.previous_goal_units,
+                previous_step_units: t.previous_step_units,
                 ..LegTrack::default()
             };
         } else if !down {
@@ -428,6 +434,17 @@ impl Detector {
             .previous_goal_units
             .map_or(0.0, |g| f64::from(femur.goal_units) - f64::from(g));
         t.previous_goal_units = Some(femur.goal_units);
+        // A goal that stood still this tick after moving the tick before
+        // (the gait's answer missed the tick and the servo side kept the
+        // goal in force, or the gait held the leg). The femur is still
+        // closing the lag of the last step: through the bus at 1 ms a
+        // free LM read 11 units behind a 15-unit step, then 5 units
+        // behind the same goal a tick later, which the learned lag of a
+        // standing goal (about 0) took for a contact: the tripod "landed"
+        // 13 mm above the ground and stood on two feet when the other
+        // tripod lifted (CI, tests/via_bus_tripod.rs).
+        let settling = goal_step <= 0.0 && t.previous_step_units > 0.0;
+        t.previous_step_units = goal_step;
         t.error_fresh = femur.fresh.get();
         if !femur.fresh.get() {
             return;
@@ -498,11 +515,23 @@ impl Detector {
         // with it, a blocked one does not). The gait holds the goals in
         // force at the suspect's state; the first state whose command is
         // newer was read after a tick under them.
+        //
+        // A suspect read under a goal that had just stopped is confirmed by
+        // a reading that did not close on the goal since (a free femur
+        // closes its lag, 11 -> 5 units in a tick, a blocked one holds
+        // its deflection; a unit for the encoder's rounding), or that grew
+        // by a threshold under a goal on its way again.
         let confirmed = t.suspect
-            && (!t.suspect_on_guess
-                || state.command_tick != NEVER && state.command_tick > t.suspect_tick
-                || error - t.suspect_error >= threshold);
-        if error > ceiling || (over && (confirmed || (!scatter_margin && !guessed))) {
+            && if t.suspect_settling {
+                error >= t.suspect_error - 1.0 || error - t.suspect_error >= threshold
+            } else {
+                !t.suspect_on_guess
+                    || state.command_tick != NEVER && state.command_tick > t.suspect_tick
+                    || error - t.suspect_error >= threshold
+            };
+        let needs_confirming =
+            scatter_margin || guessed || settling || t.suspect && t.suspect_settling;
+        if error > ceiling || (over && (confirmed || !needs_confirming)) {
             t.in_contact = true;
             t.suspect = false;
             t.contact_tick = state.tick;
@@ -512,6 +541,7 @@ impl Detector {
                 t.suspect_error = error;
                 t.suspect_tick = state.tick;
                 t.suspect_on_guess = guessed;
+                t.suspect_settling = settling;
             }
             t.suspect = true;
         } else {
@@ -963,6 +993,49 @@ mod tests {
     /// back, so no reading of a descent is taken under a hold it caused.
     fn two_ticks_late(tick: u64) -> u64 {
         tick.saturating_sub(2)
+    }
+
+    /// A descent at 15-unit steps read through the bus at 1 ms (LM, the
+    /// tripod on flat ground: 11-14 units behind), then one tick in which
+    /// the goal stood still (the gait's answer missed the tick), then
+    /// `after`.
+    fn a_descent_with_a_stopped_goal(after: &[(u16, u16)]) -> Vec<LegContact> {
+        let mut readings = vec![
+            (301, 288),
+            (316, 302),
+            (331, 318),
+            (346, 334),
+            (361, 350),
+            (376, 363),
+            (391, 377),
+            (406, 395),
+            // The stopped goal: the femur is still closing the last step.
+            (406, 401),
+        ];
+        readings.extend_from_slice(after);
+        rf_descent(&readings, 120, |tick| tick.saturating_sub(1))
+    }
+
+    #[test]
+    fn a_goal_that_stopped_while_the_femur_closes_its_lag_is_no_contact() {
+        // Measured: 5 units behind a goal that had stood still for a tick,
+        // after 11 behind it moving; declared a contact 13 mm above the
+        // ground before a stopped goal needed confirming.
+        let seen = a_descent_with_a_stopped_goal(&[(406, 404), (421, 409), (436, 423)]);
+        assert!(seen.iter().all(|c| !c.in_contact.get()), "{seen:?}");
+        assert!(seen[8].suspect.get(), "{seen:?}");
+        assert!(!seen[9].suspect.get(), "{seen:?}");
+    }
+
+    #[test]
+    fn a_foot_blocked_under_a_goal_that_stopped_is_confirmed_a_reading_later() {
+        // Under the goal still held: the deflection holds.
+        let held = a_descent_with_a_stopped_goal(&[(406, 401)]);
+        assert!(!held[8].in_contact.get() && held[8].suspect.get());
+        assert!(held[9].in_contact.get(), "{held:?}");
+        // Under a goal on its way again: the error grows by the step.
+        let moving = a_descent_with_a_stopped_goal(&[(421, 402)]);
+        assert!(moving[9].in_contact.get(), "{moving:?}");
     }
 
     #[test]
