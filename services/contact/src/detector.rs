@@ -86,6 +86,16 @@ const FIRST_FREE_LAG_THRESHOLDS: f64 = 1.0;
 /// at most a part of a tick.
 const SPEED_NOISE_PER_STEP: f64 = 0.25;
 
+/// Under a goal that has stood still since the last reading, a free femur
+/// closes on it: the AX-12A's drive is a spring of 9.2 N m/rad against
+/// about 0.24 N m s/rad of back-EMF damping, a time constant of about 26 ms,
+/// so a tick later it trails by about 0.3 of what it did (through the bus
+/// at 1 ms: 11 -> 5 units, and 26 -> 3). A blocked femur holds its
+/// deflection, and a touching one settles on the deflection of its load.
+/// A reading that closed to this fraction of the last one or less is still
+/// on its way and confirms nothing.
+const HELD_GOAL_CLOSING_RATIO: f64 = 0.6;
+
 /// The smallest excess over the expected free-air error that counts as a
 /// contact: the threshold, or the speed's scatter where that is larger.
 fn contact_margin_units(threshold_units: f64, goal_step_units: f64, per_step: f64) -> f64 {
@@ -195,8 +205,9 @@ struct LegTrack {
     foot_body_m: [f32; 3],
     /// Goal of the previous tick (for the goal's step per tick).
     previous_goal_units: Option<u16>,
-    /// The goal's step of the previous tick, in units (0 at the first).
-    previous_step_units: f64,
+    /// The goal in force at this down phase's last femur reading, and the
+    /// error read.
+    last_read: Option<(u16, f64)>,
     /// This down phase had begun before the detector saw the walk.
     joined_late: bool,
     /// Free-air readings of this down phase after the ignored ones:
@@ -211,9 +222,6 @@ struct LegTrack {
     suspect_error: f64,
     suspect_tick: u64,
     suspect_on_guess: bool,
-    /// The suspect reading was taken under a goal that had just stopped
-    /// (`track`'s `settling`).
-    suspect_settling: bool,
 }
 
 /// The error a leg moving in free air shows now, from this down phase's
@@ -423,7 +431,6 @@ impl Detector {
                 joined_late: joining,
                 contact_tick: NEVER,
                 previous_goal_units: t.previous_goal_units,
-                previous_step_units: t.previous_step_units,
                 ..LegTrack::default()
             };
         } else if !down {
@@ -434,17 +441,6 @@ impl Detector {
             .previous_goal_units
             .map_or(0.0, |g| f64::from(femur.goal_units) - f64::from(g));
         t.previous_goal_units = Some(femur.goal_units);
-        // A goal that stood still this tick after moving the tick before
-        // (the gait's answer missed the tick and the servo side kept the
-        // goal in force, or the gait held the leg). The femur is still
-        // closing the lag of the last step: through the bus at 1 ms a
-        // free LM read 11 units behind a 15-unit step, then 5 units
-        // behind the same goal a tick later, which the learned lag of a
-        // standing goal (about 0) took for a contact: the tripod "landed"
-        // 13 mm above the ground and stood on two feet when the other
-        // tripod lifted (CI, tests/via_bus_tripod.rs).
-        let settling = goal_step <= 0.0 && t.previous_step_units > 0.0;
-        t.previous_step_units = goal_step;
         t.error_fresh = femur.fresh.get();
         if !femur.fresh.get() {
             return;
@@ -454,6 +450,14 @@ impl Detector {
         if !t.watching || t.in_contact {
             return;
         }
+        // The error the femur had under this same goal, if the goal has not
+        // moved since the last reading (the gait holds a suspect, or its
+        // answer missed a tick and the servo side kept the goal in force).
+        let held_from = t
+            .last_read
+            .filter(|&(goal, _)| goal == femur.goal_units)
+            .map(|(_, before)| before);
+        t.last_read = Some((femur.goal_units, error));
         t.readings += 1;
         // A descent joined late is past its jerk, or its foot stands.
         if t.readings <= config.ignored_readings && !t.joined_late {
@@ -496,6 +500,21 @@ impl Detector {
             sampled_after_goal_us: femur.sampled_after_goal_us,
         });
         let margin = contact_margin_units(threshold, goal_step, config.speed_noise_per_step);
+        // A femur still closing fast on a goal that stood still proves
+        // nothing yet: a free one closes towards the goal, a touching one
+        // towards the deflection of its load, and one reading cannot tell
+        // them apart. Through the bus at 1 ms a free LM read 11 units
+        // behind a 15-unit step, then 5 behind the same goal a tick later
+        // (the gait's answer had missed the tick), and was taken for a
+        // contact 13 mm above the ground; RR, a suspect at 26 units after a
+        // lost tick doubled its step, read 3 under the held goal and was
+        // confirmed. Both times the tripod stood on two feet when the other
+        // tripod lifted (tests/via_bus_tripod.rs on CI). Such a reading
+        // makes the leg a suspect, which the gait holds: the next one has
+        // closed on the goal (free air) or settled on a load (contact).
+        // Clearing the suspect at once instead cost the ripple on rough
+        // ground its fourth foot in 14 of 20 worlds (7 before).
+        let closing = held_from.is_some_and(|before| error <= HELD_GOAL_CLOSING_RATIO * before);
         let over = error - expected > margin;
         // Over a margin the speed's scatter set (a fast step): through the
         // bus one free reading in a few hundred goes 4 units over its step
@@ -515,23 +534,11 @@ impl Detector {
         // with it, a blocked one does not). The gait holds the goals in
         // force at the suspect's state; the first state whose command is
         // newer was read after a tick under them.
-        //
-        // A suspect read under a goal that had just stopped is confirmed by
-        // a reading that did not close on the goal since (a free femur
-        // closes its lag, 11 -> 5 units in a tick, a blocked one holds
-        // its deflection; a unit for the encoder's rounding), or that grew
-        // by a threshold under a goal on its way again.
         let confirmed = t.suspect
-            && if t.suspect_settling {
-                error >= t.suspect_error - 1.0 || error - t.suspect_error >= threshold
-            } else {
-                !t.suspect_on_guess
-                    || state.command_tick != NEVER && state.command_tick > t.suspect_tick
-                    || error - t.suspect_error >= threshold
-            };
-        let needs_confirming =
-            scatter_margin || guessed || settling || t.suspect && t.suspect_settling;
-        if error > ceiling || (over && (confirmed || !needs_confirming)) {
+            && (!t.suspect_on_guess
+                || state.command_tick != NEVER && state.command_tick > t.suspect_tick
+                || error - t.suspect_error >= threshold);
+        if error > ceiling || (over && !closing && (confirmed || (!scatter_margin && !guessed))) {
             t.in_contact = true;
             t.suspect = false;
             t.contact_tick = state.tick;
@@ -541,7 +548,6 @@ impl Detector {
                 t.suspect_error = error;
                 t.suspect_tick = state.tick;
                 t.suspect_on_guess = guessed;
-                t.suspect_settling = settling;
             }
             t.suspect = true;
         } else {
@@ -996,10 +1002,10 @@ mod tests {
     }
 
     /// A descent at 15-unit steps read through the bus at 1 ms (LM, the
-    /// tripod on flat ground: 11-14 units behind), then one tick in which
-    /// the goal stood still (the gait's answer missed the tick), then
-    /// `after`.
-    fn a_descent_with_a_stopped_goal(after: &[(u16, u16)]) -> Vec<LegContact> {
+    /// tripod on flat ground: 11-14 units behind), then `next` (in most
+    /// uses a tick in which the goal stood still: the gait's answer missed
+    /// the tick), then `after`.
+    fn a_descent_with_a_stopped_goal(next: (u16, u16), after: &[(u16, u16)]) -> Vec<LegContact> {
         let mut readings = vec![
             (301, 288),
             (316, 302),
@@ -1009,33 +1015,79 @@ mod tests {
             (376, 363),
             (391, 377),
             (406, 395),
-            // The stopped goal: the femur is still closing the last step.
-            (406, 401),
+            next,
         ];
         readings.extend_from_slice(after);
         rf_descent(&readings, 120, |tick| tick.saturating_sub(1))
     }
 
     #[test]
-    fn a_goal_that_stopped_while_the_femur_closes_its_lag_is_no_contact() {
-        // Measured: 5 units behind a goal that had stood still for a tick,
-        // after 11 behind it moving; declared a contact 13 mm above the
-        // ground before a stopped goal needed confirming.
-        let seen = a_descent_with_a_stopped_goal(&[(406, 404), (421, 409), (436, 423)]);
-        assert!(seen.iter().all(|c| !c.in_contact.get()), "{seen:?}");
-        assert!(seen[8].suspect.get(), "{seen:?}");
-        assert!(!seen[9].suspect.get(), "{seen:?}");
+    fn a_femur_closing_on_a_goal_that_stood_still_is_no_contact() {
+        // Measured: 5 units behind the goal that had stood still for a
+        // tick, after 11 behind it moving; declared a contact 13 mm above
+        // the ground before.
+        // It is a suspect (held by the gait) until a reading shows where it
+        // settles: closed on the goal, or on its way again at the lag of a
+        // free femur.
+        for after in [[(406, 405), (421, 409)], [(421, 409), (436, 423)]] {
+            let seen = a_descent_with_a_stopped_goal((406, 401), &after);
+            assert!(seen.iter().all(|c| !c.in_contact.get()), "{seen:?}");
+            assert!(seen[8].suspect.get(), "{seen:?}");
+            assert!(
+                !seen[9].suspect.get() && !seen[10].suspect.get(),
+                "{seen:?}"
+            );
+        }
     }
 
     #[test]
-    fn a_foot_blocked_under_a_goal_that_stopped_is_confirmed_a_reading_later() {
-        // Under the goal still held: the deflection holds.
-        let held = a_descent_with_a_stopped_goal(&[(406, 401)]);
-        assert!(!held[8].in_contact.get() && held[8].suspect.get());
-        assert!(held[9].in_contact.get(), "{held:?}");
-        // Under a goal on its way again: the error grows by the step.
-        let moving = a_descent_with_a_stopped_goal(&[(421, 402)]);
-        assert!(moving[9].in_contact.get(), "{moving:?}");
+    fn a_femur_holding_its_error_under_a_goal_that_stood_still_is_a_contact() {
+        // The foot met the ground during the tick the goal stood still.
+        let seen = a_descent_with_a_stopped_goal((406, 397), &[]);
+        assert!(!seen[7].in_contact.get());
+        assert!(seen[8].in_contact.get(), "{seen:?}");
+    }
+
+    #[test]
+    fn a_touching_femur_settles_on_its_load_under_the_held_goal() {
+        // A suspect 20 units behind a 15-unit step, closing under the goal
+        // the gait held towards a load's deflection (about twice e_thr): 9
+        // a tick later proves nothing, 6 after that is a contact.
+        let seen = a_descent_with_a_stopped_goal((421, 401), &[(421, 412), (421, 415)]);
+        assert!(
+            !seen[8].in_contact.get() && seen[8].suspect.get(),
+            "{seen:?}"
+        );
+        assert!(
+            !seen[9].in_contact.get() && seen[9].suspect.get(),
+            "{seen:?}"
+        );
+        assert!(seen[10].in_contact.get(), "{seen:?}");
+    }
+
+    #[test]
+    fn a_suspect_that_closes_on_the_held_goal_is_cleared() {
+        // Measured through the bus at 1 ms on a loaded host (RR, read 2.2 ms
+        // after each goal write): a tick lost, the next step doubled, the
+        // femur 26 units behind a 15-unit step (a suspect), then 3 behind
+        // the goal the gait held; confirmed before, 8 mm above the ground.
+        let readings = [
+            (264, 251),
+            (279, 266),
+            (294, 281),
+            (309, 295),
+            (324, 311),
+            (339, 325),
+            (355, 342),
+            (384, 359),
+            (399, 373),
+            (399, 396),
+            (399, 398),
+        ];
+        let seen = rf_descent(&readings, 2200, |tick| tick.saturating_sub(1));
+        assert!(seen.iter().all(|c| !c.in_contact.get()), "{seen:?}");
+        assert!(seen[8].suspect.get() && seen[9].suspect.get(), "{seen:?}");
+        assert!(!seen[10].suspect.get(), "{seen:?}");
     }
 
     #[test]
