@@ -65,9 +65,20 @@ pub struct ChildGuard {
 
 impl ChildGuard {
     pub fn spawn(name: &str, args: &[&str], namespace: &str) -> ChildGuard {
+        Self::spawn_with_env(name, args, namespace, &[])
+    }
+
+    /// `spawn` with more environment variables (e.g. `HEXAPOD_DEBUG`).
+    pub fn spawn_with_env(
+        name: &str,
+        args: &[&str],
+        namespace: &str,
+        env: &[(&str, &str)],
+    ) -> ChildGuard {
         let child = Command::new(binary(name))
             .args(args)
             .env("HEXAPOD_NS", namespace)
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -176,6 +187,35 @@ pub fn run_trial_with(
     extra: &[&str],
     during: impl FnOnce(&RunningTrial),
 ) -> (Option<i32>, String, Option<serde_json::Value>, String) {
+    let (code, out, report, logs) = run_trial_keeping_logs(scenario_toml, gait, extra, &[], during);
+    let gait_log = logs
+        .into_iter()
+        .find(|(name, _)| name == "gait")
+        .map(|(_, text)| text)
+        .unwrap_or_default();
+    (code, out, report, gait_log)
+}
+
+/// A trial's exit code, stdout and stderr, report (if the last line is one)
+/// and every process's log (name without `.log`, text).
+pub type TrialOutcome = (
+    Option<i32>,
+    String,
+    Option<serde_json::Value>,
+    Vec<(String, String)>,
+);
+
+/// `run_trial_with` with more environment variables for its processes,
+/// returning every process's log (name without `.log`, text) instead of
+/// the gait planner's alone: what a failing real-time test prints, as its
+/// log directory is gone when it reports.
+pub fn run_trial_keeping_logs(
+    scenario_toml: &str,
+    gait: &str,
+    extra: &[&str],
+    env: &[(&str, &str)],
+    during: impl FnOnce(&RunningTrial),
+) -> TrialOutcome {
     let dir = std::env::temp_dir().join(unique_namespace("trial"));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("course.toml");
@@ -190,7 +230,8 @@ pub fn run_trial_with(
         dir.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
-    let mut run = ChildGuard::spawn("hexapod-trial", &args, &unique_namespace("unused"));
+    let mut run =
+        ChildGuard::spawn_with_env("hexapod-trial", &args, &unique_namespace("unused"), env);
     // Read stderr as it comes: a full pipe would block the trial.
     let mut stderr = run.child.stderr.take().unwrap();
     let stderr_reader = std::thread::spawn(move || {
@@ -210,9 +251,22 @@ pub fn run_trial_with(
         .lines()
         .last()
         .and_then(|l| serde_json::from_str(l).ok());
-    let gait_log = std::fs::read_to_string(dir.join("gait.log")).unwrap_or_default();
+    let mut logs: Vec<(String, String)> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .filter_map(|entry| {
+            let path = entry.path();
+            let name = path
+                .file_name()?
+                .to_str()?
+                .strip_suffix(".log")?
+                .to_string();
+            Some((name, std::fs::read_to_string(&path).unwrap_or_default()))
+        })
+        .collect();
+    logs.sort();
     std::fs::remove_dir_all(&dir).unwrap();
-    (code, format!("{out}\n{err}"), report, gait_log)
+    (code, format!("{out}\n{err}"), report, logs)
 }
 
 /// Pids of live processes whose `HEXAPOD_NS` starts with `prefix` (their
