@@ -30,35 +30,40 @@ fn through_the_bus_master_the_adaptive_gait_walks_as_well_as_direct() {
     for latency_timer_ms in ["16", "1"] {
         let latency = ["--latency-timer-ms", latency_timer_ms];
         let (direct, _) = common::run_trial(COURSE, "adaptive", &latency);
-        let (bus, _) = common::run_trial(
+        assert_eq!(direct["success"], true, "{direct}");
+        let (direct_legs, direct_tilt_deg, direct_torque) = figures(&direct);
+        let bus = common::run_bus_trial_checked(
             COURSE,
             "adaptive",
             &["--via-bus", "--latency-timer-ms", latency_timer_ms],
+            |bus| {
+                let (_, tilt_deg, torque) = figures(bus);
+                if bus["success"] != true {
+                    return Err(format!("{latency_timer_ms} ms: no success"));
+                }
+                common::support_failure(bus, 0.15, 3)
+                    .map_or(Ok(()), |e| Err(format!("{latency_timer_ms} ms: {e}")))?;
+                if tilt_deg > direct_tilt_deg + 3.0 {
+                    return Err(format!(
+                        "{latency_timer_ms} ms: tilt {tilt_deg:.2} deg against {direct_tilt_deg:.2} direct"
+                    ));
+                }
+                if torque > 0.4 {
+                    return Err(format!("{latency_timer_ms} ms: {torque:.2} of stall"));
+                }
+                if bus["body_contact_s"].as_f64().unwrap() != 0.0 {
+                    return Err(format!("{latency_timer_ms} ms: body contact"));
+                }
+                if bus["missed_ticks"] != 0 {
+                    return Err(format!("{latency_timer_ms} ms: missed ticks"));
+                }
+                Ok(())
+            },
         );
-        let (direct_legs, direct_tilt_deg, direct_torque) = figures(&direct);
         let (legs, tilt_deg, torque) = figures(&bus);
         println!(
             "latency {latency_timer_ms} ms: direct {direct_legs} legs, {direct_tilt_deg:.2} deg, \
              {direct_torque:.2} of stall; via bus {legs} legs, {tilt_deg:.2} deg, {torque:.2} of stall"
         );
-        assert_eq!(direct["success"], true, "{direct}");
-        assert_eq!(bus["success"], true, "{bus}");
-        // Support, counted honestly (a foot is down while the terrain
-        // pushes on it). Measured on this course on 81c0615: via bus 3-4
-        // feet at the fewest, 1.3-6.3 % of the ticks below five, at both
-        // latencies (direct: 4, 0.8-2.4 %). Before suspect contacts a false
-        // contact 3.5 cm up rocked the 1 m flat walk onto the middle pair
-        // (2 feet, 7-29 %) in about half the runs at 16 ms. Four at the
-        // fewest, issue 10's figure, is not met in every run yet.
-        common::assert_support(&bus, 0.15, 3);
-        assert!(
-            tilt_deg <= direct_tilt_deg + 3.0,
-            "{latency_timer_ms} ms: tilt {tilt_deg:.2} deg against {direct_tilt_deg:.2} direct: {bus}"
-        );
-        assert!(torque <= 0.4, "{latency_timer_ms} ms: {bus}");
-        assert_eq!(bus["body_contact_s"].as_f64().unwrap(), 0.0, "{bus}");
-        // The simulator publishes every tick's truth from tick 0 on, in real
-        // time as in lockstep: a tick the judge never saw is a lost sample.
-        assert_eq!(bus["missed_ticks"], 0, "{bus}");
     }
 }

@@ -18,43 +18,41 @@ use common::SHORT_FLAT_TRIPOD_COURSE as COURSE;
 fn through_the_bus_master_at_one_millisecond_the_tactile_tripod_walks_as_direct() {
     let latency = ["--latency-timer-ms", "1"];
     let (direct, _) = common::run_trial(COURSE, "tripod", &latency);
-    // With the gait's and the detector's debugging lines (one a landing,
-    // one a watched reading): what a failure on CI needs to be understood.
-    let (code, out, bus, logs) = common::run_trial_keeping_logs(
+    let tilt_deg = |r: &serde_json::Value| r["max_tilt_deg"].as_f64().unwrap();
+    assert_eq!(direct["success"], true, "{direct}");
+    let direct_tilt_deg = tilt_deg(&direct);
+    let bus = common::run_bus_trial_checked(
         COURSE,
         "tripod",
         &["--via-bus", latency[0], latency[1]],
-        &[("HEXAPOD_DEBUG", "1")],
-        |_| {},
+        |bus| {
+            let fail = |what: &str| Err(what.to_string());
+            if bus["success"] != true {
+                return fail("no success");
+            }
+            if bus["min_support_legs"].as_u64().unwrap() < 3 {
+                return fail("under three feet");
+            }
+            if bus["peak_femur_torque_frac"].as_f64().unwrap() > 0.5 {
+                return fail("over half of stall");
+            }
+            if tilt_deg(bus) > direct_tilt_deg + 3.0 {
+                return Err(format!(
+                    "tilted more than 3 deg over direct's {direct_tilt_deg:.2}"
+                ));
+            }
+            if bus["body_contact_s"].as_f64().unwrap() != 0.0 {
+                return fail("body contact");
+            }
+            // The simulator publishes every tick's truth from tick 0 on, in
+            // real time as in lockstep: a tick the judge never saw is a
+            // lost sample.
+            if bus["missed_ticks"] != 0 {
+                return fail("missed ticks");
+            }
+            Ok(())
+        },
     );
-    assert_eq!(code, Some(0), "trial did not run: {out}");
-    let bus = bus.expect("a report");
-    // The bus master's tick summary (overruns, commands that missed their
-    // tick), the landings, the gait's exit line, and the readings of
-    // descents under a goal that had stood still.
-    let diagnosis: String = logs
-        .iter()
-        .flat_map(|(name, text)| {
-            let lines: Vec<&str> = text.lines().collect();
-            let wanted: Vec<&str> = match name.as_str() {
-                "bus" => lines.last().copied().into_iter().collect(),
-                "gait" => lines
-                    .iter()
-                    .copied()
-                    .filter(|l| l.contains("landed") || l.contains("stopped after"))
-                    .collect(),
-                "contact" => lines
-                    .iter()
-                    .copied()
-                    .filter(|l| l.contains(" step 0 ") || l.contains(" step -"))
-                    .collect(),
-                _ => Vec::new(),
-            };
-            wanted.into_iter().map(move |l| format!("\n  {name}: {l}"))
-        })
-        .collect();
-    let bus_failing = |what: &str| format!("{what}: {bus}{diagnosis}");
-    let tilt_deg = |r: &serde_json::Value| r["max_tilt_deg"].as_f64().unwrap();
     println!(
         "direct: {} legs, {:.2} deg, {:.2} of stall, {:.2} cm/s; via bus: {} legs, {:.2} deg, \
          {:.2} of stall, {:.2} cm/s",
@@ -67,30 +65,4 @@ fn through_the_bus_master_at_one_millisecond_the_tactile_tripod_walks_as_direct(
         bus["peak_femur_torque_frac"].as_f64().unwrap(),
         bus["speed_m_per_s"].as_f64().unwrap() * 100.0,
     );
-    assert_eq!(direct["success"], true, "{direct}");
-    assert_eq!(bus["success"], true, "{}", bus_failing("no success"));
-    assert!(
-        bus["min_support_legs"].as_u64().unwrap() >= 3,
-        "{}",
-        bus_failing("under three feet")
-    );
-    assert!(
-        bus["peak_femur_torque_frac"].as_f64().unwrap() <= 0.5,
-        "{}",
-        bus_failing("over half of stall")
-    );
-    assert!(
-        tilt_deg(&bus) <= tilt_deg(&direct) + 3.0,
-        "{} against {direct}",
-        bus_failing("tilted")
-    );
-    assert_eq!(
-        bus["body_contact_s"].as_f64().unwrap(),
-        0.0,
-        "{}",
-        bus_failing("body contact")
-    );
-    // The simulator publishes every tick's truth from tick 0 on, in real
-    // time as in lockstep: a tick the judge never saw is a lost sample.
-    assert_eq!(bus["missed_ticks"], 0, "{}", bus_failing("missed ticks"));
 }

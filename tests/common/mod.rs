@@ -269,6 +269,94 @@ pub fn run_trial_keeping_logs(
     (code, format!("{out}\n{err}"), report, logs)
 }
 
+/// What a failing trial through the bus needs to be understood, from its
+/// logs (run with `HEXAPOD_DEBUG`): the bus master's tick summary
+/// (overruns, commands that missed their tick), every landing, the gait's
+/// exit line, and the detector's readings under a goal that stood still.
+pub fn bus_trial_diagnosis(logs: &[(String, String)]) -> String {
+    logs.iter()
+        .flat_map(|(name, text)| {
+            let lines: Vec<&str> = text.lines().collect();
+            let wanted: Vec<&str> = match name.as_str() {
+                "bus" => lines.last().copied().into_iter().collect(),
+                "gait" => lines
+                    .iter()
+                    .copied()
+                    .filter(|l| l.contains("landed") || l.contains("stopped after"))
+                    .collect(),
+                "contact" => lines
+                    .iter()
+                    .copied()
+                    .filter(|l| l.contains(" step 0 ") || l.contains(" step -"))
+                    .collect(),
+                _ => Vec::new(),
+            };
+            wanted.into_iter().map(move |l| format!("\n  {name}: {l}"))
+        })
+        .collect()
+}
+
+/// Whether the host fell behind real time during a trial through the bus,
+/// and how: ticks the bus master overran (its exit line), or a real-time
+/// factor under 0.98 (a quiet machine keeps 0.99-1.01).
+pub fn host_fell_behind(report: &serde_json::Value, logs: &[(String, String)]) -> Option<String> {
+    let overran: u64 = logs
+        .iter()
+        .find(|(name, _)| name == "bus")
+        .and_then(|(_, text)| text.lines().last())
+        .and_then(|line| line.split(" overran").next())
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    let factor = report["realtime_factor"].as_f64().unwrap_or(1.0);
+    (overran > 0 || factor < 0.98)
+        .then(|| format!("{overran} ticks overran, {factor:.3}x real time"))
+}
+
+/// A trial through the bus in real time, held to `check`. A run that fails
+/// it while the host fell behind real time (`host_fell_behind`: this
+/// virtual machine stalls now and then for 0.1-1 s, and CI's more) says
+/// nothing about the controller on a host that keeps time, so it is run
+/// once more, and that run must pass `check`, whatever its host did. Both
+/// runs' figures are printed. A failure panics with the check's message
+/// and `bus_trial_diagnosis`. Returns the report that passed.
+pub fn run_bus_trial_checked(
+    scenario_toml: &str,
+    gait: &str,
+    extra: &[&str],
+    check: impl Fn(&serde_json::Value) -> Result<(), String>,
+) -> serde_json::Value {
+    let mut tries = 0;
+    loop {
+        tries += 1;
+        let (code, out, report, logs) = run_trial_keeping_logs(
+            scenario_toml,
+            gait,
+            extra,
+            &[("HEXAPOD_DEBUG", "1")],
+            |_| {},
+        );
+        assert_eq!(code, Some(0), "trial did not run: {out}");
+        let report = report.expect("a report");
+        let Err(failure) = check(&report) else {
+            return report;
+        };
+        let stalled = host_fell_behind(&report, &logs);
+        let diagnosis = bus_trial_diagnosis(&logs);
+        match stalled {
+            Some(how) if tries == 1 => {
+                println!(
+                    "first run failed while the host fell behind ({how}), run again: {failure}: {report}{diagnosis}"
+                );
+            }
+            _ => panic!(
+                "{failure} (run {tries}; host: {}): {report}{diagnosis}",
+                stalled.as_deref().unwrap_or("kept real time")
+            ),
+        }
+    }
+}
+
 /// Pids of live processes whose `HEXAPOD_NS` starts with `prefix` (their
 /// iceoryx2 namespace): what is left of a system.
 pub fn processes_in_namespace(prefix: &str) -> Vec<u32> {
@@ -319,17 +407,24 @@ pub fn ticks_by_feet_down(report: &serde_json::Value) -> Vec<u64> {
 /// `fewest` feet at the fewest: the pentapod's support, one foot in the
 /// air at a time.
 pub fn assert_support(report: &serde_json::Value, share: f64, fewest: u64) {
+    if let Some(failure) = support_failure(report, share, fewest) {
+        panic!("{failure}: {report}");
+    }
+}
+
+/// What `assert_support` would fail on, if anything.
+pub fn support_failure(report: &serde_json::Value, share: f64, fewest: u64) -> Option<String> {
     let by_feet = ticks_by_feet_down(report);
     let below_five: u64 = by_feet[..5].iter().sum();
     let all: u64 = by_feet.iter().sum();
-    assert!(
-        (below_five as f64) <= share * all as f64,
-        "{below_five} of {all} ticks below five feet: {report}"
-    );
-    assert!(
-        report["min_support_legs"].as_u64().unwrap() >= fewest,
-        "{report}"
-    );
+    let least = report["min_support_legs"].as_u64().unwrap();
+    if (below_five as f64) > share * all as f64 {
+        Some(format!("{below_five} of {all} ticks below five feet"))
+    } else if least < fewest {
+        Some(format!("{least} feet at the fewest, under {fewest}"))
+    } else {
+        None
+    }
 }
 
 /// A simulator in `ns` serving the virtual AX-12A chain on a pty at the 1 ms
