@@ -41,6 +41,15 @@ fn through_the_bus_master_the_adaptive_gait_walks_as_well_as_direct() {
                 if bus["success"] != true {
                     return Err(format!("{latency_timer_ms} ms: no success"));
                 }
+                // Support, counted honestly (a foot is down while the
+                // terrain pushes on it). Measured on this course on
+                // 81c0615: via bus 3-4 feet at the fewest, 1.3-6.3 % of the
+                // ticks below five, at both latencies (direct: 4,
+                // 0.8-2.4 %). Before suspect contacts a false contact 3.5
+                // cm up rocked the 1 m flat walk onto the middle pair (2
+                // feet, 7-29 %) in about half the runs at 16 ms. Four at
+                // the fewest, issue 10's figure, is not met in every run
+                // yet.
                 common::support_failure(bus, 0.15, 3)
                     .map_or(Ok(()), |e| Err(format!("{latency_timer_ms} ms: {e}")))?;
                 if tilt_deg > direct_tilt_deg + 3.0 {
@@ -54,6 +63,9 @@ fn through_the_bus_master_the_adaptive_gait_walks_as_well_as_direct() {
                 if bus["body_contact_s"].as_f64().unwrap() != 0.0 {
                     return Err(format!("{latency_timer_ms} ms: body contact"));
                 }
+                // The simulator publishes every tick's truth from tick 0
+                // on, in real time as in lockstep: a tick the judge never
+                // saw is a lost sample.
                 if bus["missed_ticks"] != 0 {
                     return Err(format!("{latency_timer_ms} ms: missed ticks"));
                 }

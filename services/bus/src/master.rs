@@ -265,12 +265,13 @@ impl BusMaster {
         writes: &[(reg::Register, u16)],
     ) -> Result<(), String> {
         let id = self.robot.servo_id(joint);
-        let mut wrong: Vec<Mismatch> = writes.iter().map(|&(r, v)| (r, v, v)).collect();
+        let mut pending = writes.to_vec();
+        let mut wrong = Vec::new();
         for attempt in 0..SETTING_TRIES {
             if attempt > 0 {
                 std::thread::sleep(crate::query::LISTED_RETRY_PAUSE);
             }
-            for &(register, value, _) in &wrong {
+            for &(register, value) in &pending {
                 // A servo with status return level 0 or 1 does not answer a
                 // WRITE: the read-back is what counts.
                 let _ = self
@@ -281,6 +282,10 @@ impl BusMaster {
             if wrong.is_empty() {
                 return Ok(());
             }
+            pending = wrong
+                .iter()
+                .map(|&(register, want, _)| (register, want))
+                .collect();
         }
         let list: Vec<String> = wrong
             .iter()

@@ -1025,10 +1025,9 @@ mod tests {
     fn a_femur_closing_on_a_goal_that_stood_still_is_no_contact() {
         // Measured: 5 units behind the goal that had stood still for a
         // tick, after 11 behind it moving; declared a contact 13 mm above
-        // the ground before.
-        // It is a suspect (held by the gait) until a reading shows where it
-        // settles: closed on the goal, or on its way again at the lag of a
-        // free femur.
+        // the ground before. It is a suspect (held by the gait) until a
+        // reading shows where it settles: closed on the goal, or on its way
+        // again at the lag of a free femur.
         for after in [[(406, 405), (421, 409)], [(421, 409), (436, 423)]] {
             let seen = a_descent_with_a_stopped_goal((406, 401), &after);
             assert!(seen.iter().all(|c| !c.in_contact.get()), "{seen:?}");
