@@ -8,6 +8,7 @@ mod check;
 mod link;
 mod master;
 mod query;
+mod reads_tally;
 mod scan;
 
 use clap::{Args as ClapArgs, Parser, Subcommand, ValueEnum};
@@ -278,6 +279,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
     let period = Duration::from_secs_f64(TICK_S);
     let mut next = Instant::now() + period;
     let (mut overruns, mut refused) = (0u64, 0u64);
+    let mut reads = reads_tally::ReadsTally::default();
     while !shutdown.load(Ordering::Relaxed) {
         let cycle_start = Instant::now();
         while let Some(c) = commands.next()? {
@@ -286,6 +288,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
         let command = pipeline.take(master.tick);
         let (state, report) = master.tick(command.as_ref(), next);
         refused += report.rejected_goals as u64;
+        reads.count(report.reads);
         if report.rejected_goals > 0 {
             eprintln!(
                 "hexapod-bus: tick {}: {} goals were NaN or infinite; previous goals kept",
@@ -313,9 +316,10 @@ fn run(args: &Args) -> Result<(), BoxError> {
         }
     }
     eprintln!(
-        "hexapod-bus: {} ticks, {overruns} overran, {refused} goals refused; {}",
+        "hexapod-bus: {} ticks, {overruns} overran, {refused} goals refused; {}; {}",
         master.tick,
-        pipeline.summary()
+        pipeline.summary(),
+        reads.summary()
     );
     Ok(())
 }

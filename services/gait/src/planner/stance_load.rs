@@ -18,7 +18,8 @@
 //! the ripple's or the tripod's, is felt the same way: with 18 reads a
 //! tick every standing femur is read anyway.) A femur asked for is not
 //! asked for again until its reading has come (the servo side's pipeline
-//! delivers it a tick or two later). Swinging forward and down the
+//! delivers it a tick or two later), or until it is plain that it will not
+//! (`ASK_EXPIRES_TICKS`). Swinging forward and down the
 //! standing legs hold still in the body frame, and their error is load.
 //! Lifting, they carry the last landing's body shift (the pentapod's lift
 //! starts as the body moves): a femur whose goal moved is judged with the
@@ -65,6 +66,22 @@ pub(super) const PRESS_STEP_M: f64 = 0.001;
 /// a hole), and pressing on would only tip the body.
 pub(super) const MAX_PRESS_M: f64 = 0.01;
 
+/// How many ticks after the state whose answer asked for a standing femur
+/// its reading may take to come before it is asked for again. The servo
+/// side reads it in the tick that applies that answer: the next tick, or
+/// the one after under the bus's pipeline delay at 16 ms. A reading not
+/// there by then was never taken: a tick whose second read did not fit
+/// before its deadline (the bus master skips a read whose worst case would
+/// overrun the tick), a reply lost on the line, a read list the servo side
+/// cut short. Waited for until the next swing, as before, five such ticks
+/// left every standing femur asked for and none read, and the stance went
+/// unfelt for the rest of the swing: through the bus at 16 ms, rough
+/// ground, randomised world 1, 11 swings of 100 had no standing femur read
+/// for 14-29 ticks, LF standing on nothing through all of RR's swing (17
+/// ticks on four feet). (A reading that comes after all, a tick late behind
+/// a command that missed its tick, is taken as any other.)
+pub(super) const ASK_EXPIRES_TICKS: u64 = 3;
+
 /// How far the middle foot across from a lifting middle leg is pressed
 /// as the lift begins (see `pre_press_across`).
 pub(super) const PRE_PRESS_M: f64 = 0.002;
@@ -83,14 +100,24 @@ pub(super) struct StanceLoad {
     pub pressed_at_tick: u64,
     /// Standing femurs read during this round (each gets its turn).
     pub probed: [bool; NUM_LEGS],
-    /// Standing femurs asked for whose reading has not come yet.
-    pub awaited: [bool; NUM_LEGS],
+    /// Standing femurs asked for whose reading has not come yet: the tick
+    /// of the state whose answer asked (see `ASK_EXPIRES_TICKS`).
+    pub awaited: [Option<u64>; NUM_LEGS],
+    /// The tick of the state being answered.
+    pub now_tick: u64,
     /// Feet pressed until loaded, and presses given up at `MAX_PRESS_M`
     /// or out of reach (for the log).
     pub presses: u64,
     pub presses_given_up: u64,
     /// Middle feet pressed as the one across lifted (`pre_press_across`).
     pub pre_presses: u64,
+}
+
+impl StanceLoad {
+    /// Whether leg `i`'s femur was asked for and its reading may still come.
+    fn is_awaited(&self, i: usize) -> bool {
+        self.awaited[i].is_some_and(|asked| self.now_tick < asked + ASK_EXPIRES_TICKS)
+    }
 }
 
 impl Planner {
@@ -133,7 +160,7 @@ impl Planner {
             .into_iter()
             .filter(|l| {
                 let i = l.index();
-                !self.swing[i] && !self.stance_load.probed[i] && !self.stance_load.awaited[i]
+                !self.swing[i] && !self.stance_load.probed[i] && !self.stance_load.is_awaited(i)
             })
             .max_by(|a, b| distance(a).total_cmp(&distance(b)))
     }
@@ -146,7 +173,7 @@ impl Planner {
         if let Some(leg) = self.stance_probe_leg()
             && self.stance_load.pressing != Some(leg)
         {
-            self.stance_load.awaited[leg.index()] = true;
+            self.stance_load.awaited[leg.index()] = Some(self.stance_load.now_tick);
         }
     }
 
@@ -158,6 +185,7 @@ impl Planner {
         calibration: Option<&ContactCalibration>,
     ) {
         let previous_goals = self.stance_load.femur_goal_units;
+        self.stance_load.now_tick = state.tick;
         for leg in LegId::ALL {
             let femur = state.servos[joint_index(leg, JointKind::Femur)];
             self.stance_load.femur_goal_units[leg.index()] = Some(femur.goal_units);
@@ -177,7 +205,7 @@ impl Planner {
                 continue;
             }
             self.stance_load.probed[i] = true;
-            self.stance_load.awaited[i] = false;
+            self.stance_load.awaited[i] = None;
             let error = f64::from(femur.error_units());
             // Lifting, the standing legs carry the last landing's body
             // shift: a femur whose goal moved this tick may lag it by as
@@ -260,7 +288,7 @@ impl Planner {
         // 171 of 364 ticks below five feet had a foot last read loaded).
         if LegId::ALL.into_iter().all(|l| {
             let i = l.index();
-            swing[i] || self.stance_load.probed[i] || self.stance_load.awaited[i]
+            swing[i] || self.stance_load.probed[i] || self.stance_load.is_awaited(i)
         }) {
             self.stance_load.probed = [false; NUM_LEGS];
         }
@@ -362,7 +390,7 @@ impl Planner {
     /// A new swing: every standing femur gets its turn again.
     pub(super) fn new_swing_for_stance_load(&mut self) {
         self.stance_load.probed = [false; NUM_LEGS];
-        self.stance_load.awaited = [false; NUM_LEGS];
+        self.stance_load.awaited = [None; NUM_LEGS];
         self.stance_load.pressing = None;
     }
 
@@ -513,6 +541,46 @@ mod tests {
                 joint_index(LegId::RM, JointKind::Femur) as u8
             ]
         );
+    }
+
+    #[test]
+    fn a_standing_femur_whose_reading_never_comes_is_asked_for_again() {
+        // Through the bus at 16 ms a tick whose second read does not fit
+        // before its deadline reads the swing femur alone, and the standing
+        // femur asked for is never read. Waited for until the next swing,
+        // five such ticks left none to ask for, and the stance went unfelt.
+        let mut p = swinging_forward();
+        let rr = joint_index(LegId::RR, JointKind::Femur) as u8;
+        let mut asked = Vec::new();
+        for tick in 1..=8 {
+            p.feel_stance(&femurs_read_at(&p, tick, &[]), Some(&calibration()));
+            let probe = p.stance_probe_read();
+            assert!(probe.is_some(), "tick {tick}: no standing femur to ask for");
+            p.stance_probe_asked();
+            asked.push(probe.unwrap());
+        }
+        // RR, farthest from LF, first; unread three ticks on, asked again.
+        assert_eq!(asked[0], rr);
+        assert_ne!(asked[1], rr);
+        assert_ne!(asked[2], rr);
+        assert_eq!(asked[3], rr);
+        // A reading that comes in time (the tick after the next, under the
+        // pipeline delay) ends the wait: it is not asked for again this
+        // round.
+        let mut p = swinging_forward();
+        p.feel_stance(&femurs_read_at(&p, 1, &[]), Some(&calibration()));
+        p.stance_probe_asked();
+        p.feel_stance(&femurs_read_at(&p, 2, &[]), Some(&calibration()));
+        p.stance_probe_asked();
+        p.feel_stance(
+            &femurs_read_at(&p, 3, &[(LegId::RR, 3)]),
+            Some(&calibration()),
+        );
+        for tick in 4..=6 {
+            assert_ne!(p.stance_probe_read(), Some(rr), "tick {tick}");
+            p.stance_probe_asked();
+            p.feel_stance(&femurs_read_at(&p, tick, &[]), Some(&calibration()));
+        }
     }
 
     #[test]
