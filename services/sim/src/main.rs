@@ -117,6 +117,11 @@ struct Args {
     /// writes a new one (a torque-on after Alarm Shutdown does).
     #[arg(long, value_name = "ID:UNITS", value_parser = parse_torque_limit)]
     fault_torque_limit: Option<(u8, u16)>,
+    /// Fault injection (direct simulator): every Nth tick reads one servo
+    /// fewer than `--reads-per-tick`, as a bus master does when a tick's
+    /// last read would not fit before its deadline (host jitter at 16 ms).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    fault_short_read_every: Option<u64>,
     /// A randomised robot and world drawn from SEED (masses, centre of
     /// mass, friction, servo strength, gearbox friction, backlash,
     /// calibration errors, rough-terrain and encoder-noise seeds; ranges in
@@ -255,6 +260,9 @@ fn run(args: &Args) -> Result<(), BoxError> {
         if args.fault_torque_limit.is_some() {
             return Err("--fault-torque-limit is for the direct simulator: on the virtual chain the bus master configures the torque limit".into());
         }
+        if args.fault_short_read_every.is_some() {
+            return Err("--fault-short-read-every is for the direct simulator: on the virtual chain the bus master reads what its deadline allows".into());
+        }
         if args
             .supply_voltage_v
             .is_some_and(|v| !(v.is_finite() && (0.0..=25.5).contains(&v)))
@@ -308,6 +316,7 @@ fn run(args: &Args) -> Result<(), BoxError> {
             )
         }),
         torque_limit_fault: args.fault_torque_limit,
+        short_read_every: args.fault_short_read_every,
         max_ticks: args.max_ticks,
     };
     eprintln!(

@@ -45,6 +45,10 @@ pub struct Readout {
     readings: [ServoReading; NUM_JOINTS],
     reads_per_tick: usize,
     reads_this_tick: usize,
+    /// Fault injection: every Nth tick reads one servo fewer than the
+    /// limit (see `with_short_read_every`).
+    short_read_every: Option<u64>,
+    ticks_begun: u64,
     /// The simulator's clock, told to the controllers in every state.
     clock: ServoClock,
 }
@@ -55,8 +59,23 @@ impl Readout {
             readings: [ServoReading::unread(); NUM_JOINTS],
             reads_per_tick,
             reads_this_tick: 0,
+            short_read_every: None,
+            ticks_begun: 0,
             clock,
         }
+    }
+
+    /// Every `n`th tick reads one servo fewer than the limit: the tick
+    /// whose last read did not fit before its deadline. A bus master skips
+    /// a read whose worst case would overrun the tick, and at 16 ms
+    /// latency the second read fits with a few hundred microseconds to
+    /// spare, so host jitter costs it now and then (the virtual chain on
+    /// this machine: a quarter of the ticks read one servo at 2 % steal
+    /// time, over half under heavy steal). The direct simulator otherwise
+    /// always delivers its limit.
+    pub fn with_short_read_every(mut self, n: Option<u64>) -> Self {
+        self.short_read_every = n.filter(|&n| n > 0);
+        self
     }
 
     /// Starts a tick: nothing is fresh yet.
@@ -65,6 +84,15 @@ impl Readout {
             r.fresh = false.into();
         }
         self.reads_this_tick = 0;
+        self.ticks_begun += 1;
+    }
+
+    /// This tick's read limit.
+    fn limit(&self) -> usize {
+        match self.short_read_every {
+            Some(n) if self.ticks_begun.is_multiple_of(n) => self.reads_per_tick.saturating_sub(1),
+            _ => self.reads_per_tick,
+        }
     }
 
     /// The servos of `read_list` this tick reads, in order: repeats and bad
@@ -74,7 +102,7 @@ impl Readout {
         let mut planned = Vec::new();
         for &joint in read_list {
             let joint = usize::from(joint);
-            if planned.len() >= self.reads_per_tick {
+            if planned.len() >= self.limit() {
                 break;
             }
             if joint >= NUM_JOINTS || done[joint] {
@@ -198,6 +226,26 @@ mod tests {
             (state.servos[9].voltage_dv, state.servos[9].temperature_c),
             (120, 30)
         );
+    }
+
+    #[test]
+    fn every_nth_tick_of_a_short_read_fault_reads_one_servo_fewer() {
+        let mut readout = Readout::new(2, ServoClock::Lockstep).with_short_read_every(Some(3));
+        let planned: Vec<usize> = (1..=6)
+            .map(|_| {
+                readout.begin_tick();
+                readout.planned(&[4, 9, 12]).len()
+            })
+            .collect();
+        assert_eq!(planned, [2, 2, 1, 2, 2, 1]);
+        // No fault (or 0): the limit every tick.
+        for n in [None, Some(0)] {
+            let mut readout = Readout::new(2, ServoClock::Lockstep).with_short_read_every(n);
+            for _ in 0..4 {
+                readout.begin_tick();
+                assert_eq!(readout.planned(&[4, 9, 12]), [4, 9]);
+            }
+        }
     }
 
     #[test]

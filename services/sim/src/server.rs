@@ -42,6 +42,9 @@ pub struct ServerOptions {
     /// at start-up instead of the robot file's (until a master rewrites it,
     /// as a torque-on after an Alarm Shutdown does).
     pub torque_limit_fault: Option<(u8, u16)>,
+    /// Fault injection: every Nth tick reads one servo fewer
+    /// (`Readout::with_short_read_every`).
+    pub short_read_every: Option<u64>,
     /// Stop after this many ticks (tests and benchmarks); run forever if None.
     pub max_ticks: Option<u64>,
 }
@@ -156,7 +159,8 @@ impl<'w> ServoSide<'w> {
             // write to that servo).
             torque_limit_units: [robot.servo.torque_limit_units; NUM_JOINTS],
             bus_timing,
-            readout: Readout::new(reads_per_tick, options.clock),
+            readout: Readout::new(reads_per_tick, options.clock)
+                .with_short_read_every(options.short_read_every),
             states: ipc.output(&SERVO_STATE)?,
             truths: ipc.output(&SIM_TRUTH)?,
             commands: ipc.input(&JOINT_COMMAND)?,

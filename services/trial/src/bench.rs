@@ -74,6 +74,12 @@ pub struct BenchArgs {
     /// a row of their own. Through the bus the reads are the bus master's.
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=18))]
     reads_per_tick: Option<u8>,
+    /// Every Nth tick the direct simulator reads one servo fewer in every
+    /// trial (`hexapod-trial run --short-read-every`); like
+    /// `--reads-per-tick`, carried by the rerun command and given a row of
+    /// its own.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    short_read_every: Option<u64>,
 }
 
 /// One trial of the benchmark.
@@ -133,6 +139,7 @@ fn run_args(job: &Job, args: &BenchArgs) -> RunArgs {
         scenario: job.scenario.clone(),
         gait: job.gait,
         reads_per_tick: args.reads_per_tick,
+        short_read_every: args.short_read_every,
         time_limit: None,
         log_dir: None,
         truth_csv: None,
@@ -180,6 +187,9 @@ fn command(args: &RunArgs) -> String {
     }
     if let Some(n) = args.reads_per_tick {
         line.push_str(&format!(" --reads-per-tick {n}"));
+    }
+    if let Some(n) = args.short_read_every {
+        line.push_str(&format!(" --short-read-every {n}"));
     }
     if let Some(s) = args.time_limit {
         line.push_str(&format!(" --time-limit {s}"));
@@ -395,6 +405,7 @@ fn servo_side(rerun: &str) -> Option<String> {
             .filter(|ms| ms.parse::<f64>() != Ok(crate::DEFAULT_LATENCY_TIMER_MS))
             .map(|ms| format!("direct {ms} ms")),
         value_of("--reads-per-tick").map(|n| format!("{n} reads a tick")),
+        value_of("--short-read-every").map(|n| format!("a read short every {n} ticks")),
     ]
     .into_iter()
     .flatten()
@@ -555,6 +566,9 @@ pub fn run(args: &BenchArgs, shutdown: &AtomicBool) -> Result<(), String> {
     }
     if args.solver_iterations == Some(0) {
         return Err("--solver-iterations must be at least 1".into());
+    }
+    if args.via_bus && args.short_read_every.is_some() {
+        return Err("--short-read-every is the direct simulator's: through the bus the bus master reads what its deadline allows".into());
     }
     if args.via_bus && args.reads_per_tick.is_some() {
         return Err("--reads-per-tick is the direct simulator's: through the bus the bus master reads what its latency timer fits (give --latency-timer-ms 1 for every servo every tick)".into());

@@ -106,6 +106,11 @@ pub(crate) struct RunArgs {
     /// and more than the latency timer fits is refused.
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=18))]
     reads_per_tick: Option<u8>,
+    /// Every Nth tick the direct simulator reads one servo fewer
+    /// (`hexapod-sim --fault-short-read-every`): the ticks a bus master's
+    /// last read does not fit at 16 ms, in lockstep.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    short_read_every: Option<u64>,
     /// The gait holds its heading from leg odometry (`hexapod-gait
     /// --heading-hold`).
     #[arg(long)]
@@ -252,6 +257,9 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
     let system = System::builtin();
     let link = link.to_string_lossy();
     let (latency_timer_ms, reads) = servo_side(&args.bus, args.reads_per_tick)?;
+    if args.bus.via_bus && args.short_read_every.is_some() {
+        return Err("--short-read-every is the direct simulator's: through the bus the bus master reads what its deadline allows".into());
+    }
     let latency_timer_ms = latency_timer_ms.to_string();
     let plan = if args.bus.via_bus {
         system.plan(
@@ -295,6 +303,9 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
             TRUTH_SOURCE
         };
         plan.add_args(pipeline, &["--command-lag-ticks", &lag.to_string()])?;
+    }
+    if let Some(n) = args.short_read_every {
+        plan.add_args(TRUTH_SOURCE, &["--fault-short-read-every", &n.to_string()])?;
     }
     if let Some(seed) = args.randomize {
         plan.add_args(TRUTH_SOURCE, &["--randomize", &seed.to_string()])?;
@@ -580,6 +591,7 @@ fn table(
                     scenario: name.to_string(),
                     gait,
                     reads_per_tick,
+                    short_read_every: None,
                     time_limit,
                     log_dir: None,
                     truth_csv: None,
@@ -667,6 +679,28 @@ mod tests {
                 gait.args
             );
         }
+    }
+
+    #[test]
+    fn a_short_read_fault_goes_to_the_direct_simulator_and_not_through_the_bus() {
+        let p = plan(
+            &run_args(&["--short-read-every", "4"]),
+            Path::new("/tmp/link"),
+        )
+        .unwrap();
+        for s in &p.services {
+            let has = s
+                .args
+                .windows(2)
+                .any(|w| w == ["--fault-short-read-every", "4"]);
+            assert_eq!(has, s.name == TRUTH_SOURCE, "{}: {:?}", s.name, s.args);
+        }
+        let err = plan(
+            &run_args(&["--short-read-every", "4", "--via-bus"]),
+            Path::new("/tmp/link"),
+        )
+        .unwrap_err();
+        assert!(err.contains("--short-read-every"), "{err}");
     }
 
     #[test]
