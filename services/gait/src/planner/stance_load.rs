@@ -77,7 +77,7 @@ pub(super) const MAX_PRESS_M: f64 = 0.01;
 /// left every standing femur asked for and none read, and the stance went
 /// unfelt for the rest of the swing: through the bus at 16 ms, rough
 /// ground, randomised world 1, 11 swings of 100 had no standing femur read
-/// for 14-29 ticks, LF standing on nothing through all of RR's swing (17
+/// for 16-29 ticks, LF standing on nothing through all of RR's swing (17
 /// ticks on four feet). (A reading that comes after all, a tick late behind
 /// a command that missed its tick, is taken as any other.)
 pub(super) const ASK_EXPIRES_TICKS: u64 = 3;
