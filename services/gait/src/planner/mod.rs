@@ -367,6 +367,8 @@ pub struct Planner {
     /// the bus does) that is a tick older, and a femur that had caught up
     /// with it was still 20-30 units short of the lift's top.
     femur_short_of_command_units: [i32; NUM_LEGS],
+    /// The tick of each femur's last fresh reading (0: none yet).
+    femur_read_tick: [u64; NUM_LEGS],
     /// Ticks the swing forward has waited for this lift to be felt (from 0
     /// at each `begin_up`).
     lift_wait_ticks: u32,
@@ -426,6 +428,7 @@ impl Planner {
             blind_ticks: 0,
             suspect_holds: 0,
             femur_short_of_command_units: [0; NUM_LEGS],
+            femur_read_tick: [0; NUM_LEGS],
             lift_wait_ticks: 0,
             lift_eased: false,
             relief: None,
@@ -489,6 +492,7 @@ impl Planner {
             let j = joint_index(leg, JointKind::Femur);
             let femur = state.servos[j];
             if femur.fresh.get() {
+                self.femur_read_tick[leg.index()] = state.tick;
                 self.femur_short_of_command_units[leg.index()] = i32::from(femur.present_units)
                     - i32::from(hexapod_model::ax12::rad_to_units(self.angles[j]));
             }
@@ -877,10 +881,22 @@ impl Planner {
             self.startup_reads()
         };
         // Rotate the tail of the calibration list so that over three ticks
-        // every femur gets its turn within a budget of two.
+        // every femur gets its turn within a budget of two. A femur that
+        // rotation has left unread for `STARVED_FEMUR_TICKS` goes first:
+        // where the servo side delivers one read a tick (the bus master
+        // under host jitter at 16 ms, or a slow host's every tick), the
+        // rotation by two reads only LF, LR and RM, and the contact
+        // detector, which needs all six, never calibrated (via bus, flat,
+        // world 4, at 0.90x real time: 88 % of the ticks with one read,
+        // stuck in the stance for 60 s).
         if mode != GaitMode::Walking {
             let shift = (tick as usize * 2) % reads.len();
             reads.rotate_left(shift);
+            let starved = |j: u8| {
+                let leg = LegId::ALL[usize::from(j) / 3];
+                tick >= self.femur_read_tick[leg.index()] + STARVED_FEMUR_TICKS
+            };
+            reads.sort_by_key(|&j| !starved(j));
         }
         if let Some(relief) = &self.relief {
             // The relieved servo first: its shutdown must be seen to end.
@@ -938,6 +954,11 @@ impl Planner {
 /// feet left standing for a whole group to lift (the default stance gives
 /// a tripod 8 cm).
 const MIN_SUPPORT_MARGIN_M: f64 = 0.03;
+
+/// Ticks a femur may go unread while the robot stands (its calibration
+/// list rotating two by two reads each one every third tick) before it is
+/// read first.
+const STARVED_FEMUR_TICKS: u64 = 6;
 
 /// Smoothstep: zero speed at both ends of a move.
 fn smooth(s: f64) -> f64 {

@@ -168,6 +168,39 @@ mod tests {
     }
 
     #[test]
+    fn calibrating_with_one_read_a_tick_reads_every_femur() {
+        // A servo side that reads one servo a tick (the bus master when its
+        // second read does not fit, here every tick), a tick late: the
+        // list's rotation by two alone would read LF, LR and RM only, and
+        // the detector, which needs all six, would never calibrate.
+        let robot = RobotModel::default();
+        let stance = stance_angles(&robot);
+        let mut planner = Planner::new(robot, GaitConfig::new(GaitKind::Adaptive));
+        planner.stage = Stage::Calibrate { since_tick: 0 };
+        let mut lists: Vec<Vec<u8>> = Vec::new();
+        let mut read = std::collections::BTreeSet::new();
+        for tick in 1..=40u64 {
+            let mut state = state_with(tick, &stance);
+            for servo in state.servos.iter_mut() {
+                servo.fresh = false.into();
+            }
+            if tick >= 3 {
+                let first = lists[tick as usize - 3][0];
+                state.servos[usize::from(first)].fresh = true.into();
+                read.insert(first);
+            }
+            let out = planner.tick(&state, None, None, None);
+            assert_eq!(out.gait_state.mode, GaitMode::Calibrating);
+            lists.push(out.reads.clone());
+        }
+        let femurs: std::collections::BTreeSet<u8> = LegId::ALL
+            .iter()
+            .map(|&l| joint_index(l, JointKind::Femur) as u8)
+            .collect();
+        assert_eq!(read, femurs);
+    }
+
+    #[test]
     fn calibration_waits_for_one_made_after_it_was_asked_for() {
         let robot = RobotModel::default();
         let mut planner = Planner::new(robot, GaitConfig::new(GaitKind::Adaptive));
