@@ -681,20 +681,22 @@ mod tests {
         }
     }
 
+    /// The trial run with `extra` passes `pair` to `service` alone.
+    fn assert_only_one_service_gets(extra: &[&str], pair: [&str; 2], service: &str) {
+        let p = plan(&run_args(extra), Path::new("/tmp/link")).unwrap();
+        for s in &p.services {
+            let has = s.args.windows(2).any(|w| w == pair);
+            assert_eq!(has, s.name == service, "{}: {:?}", s.name, s.args);
+        }
+    }
+
     #[test]
     fn a_short_read_fault_goes_to_the_direct_simulator_and_not_through_the_bus() {
-        let p = plan(
-            &run_args(&["--short-read-every", "4"]),
-            Path::new("/tmp/link"),
-        )
-        .unwrap();
-        for s in &p.services {
-            let has = s
-                .args
-                .windows(2)
-                .any(|w| w == ["--fault-short-read-every", "4"]);
-            assert_eq!(has, s.name == TRUTH_SOURCE, "{}: {:?}", s.name, s.args);
-        }
+        assert_only_one_service_gets(
+            &["--short-read-every", "4"],
+            ["--fault-short-read-every", "4"],
+            TRUTH_SOURCE,
+        );
         let err = plan(
             &run_args(&["--short-read-every", "4", "--via-bus"]),
             Path::new("/tmp/link"),
@@ -705,18 +707,11 @@ mod tests {
 
     #[test]
     fn a_yaw_trim_goes_to_the_gait_alone_and_a_bad_one_is_refused_before_any_start() {
-        let p = plan(
-            &run_args(&["--yaw-trim-deg-per-m", "-1.5"]),
-            Path::new("/tmp/link"),
-        )
-        .unwrap();
-        for s in &p.services {
-            let has = s
-                .args
-                .windows(2)
-                .any(|w| w == ["--yaw-trim-deg-per-m", "-1.5"]);
-            assert_eq!(has, s.name == "gait", "{}: {:?}", s.name, s.args);
-        }
+        assert_only_one_service_gets(
+            &["--yaw-trim-deg-per-m", "-1.5"],
+            ["--yaw-trim-deg-per-m", "-1.5"],
+            "gait",
+        );
         for bad in ["nan", "10.5", "-inf"] {
             let err = plan(
                 &run_args(&["--yaw-trim-deg-per-m", bad]),
