@@ -568,7 +568,7 @@ pub fn run(args: &BenchArgs, shutdown: &AtomicBool) -> Result<(), String> {
         return Err("--solver-iterations must be at least 1".into());
     }
     if args.via_bus && args.short_read_every.is_some() {
-        return Err("--short-read-every is the direct simulator's: through the bus the bus master reads what its deadline allows".into());
+        return Err(crate::SHORT_READ_VIA_BUS.into());
     }
     if args.via_bus && args.reads_per_tick.is_some() {
         return Err("--reads-per-tick is the direct simulator's: through the bus the bus master reads what its latency timer fits (give --latency-timer-ms 1 for every servo every tick)".into());

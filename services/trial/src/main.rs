@@ -144,6 +144,9 @@ pub(crate) struct BusArgs {
     pub(crate) command_lag_ticks: Option<u64>,
 }
 
+/// Why `--short-read-every` is refused through the bus (`run` and `bench`).
+pub(crate) const SHORT_READ_VIA_BUS: &str = "--short-read-every is the direct simulator's: through the bus the bus master reads what its deadline allows";
+
 /// The FTDI adapter's default latency timer: a trial's unless told
 /// otherwise (two reads a tick).
 pub(crate) const DEFAULT_LATENCY_TIMER_MS: f64 = 16.0;
@@ -258,7 +261,7 @@ fn plan(args: &RunArgs, link: &Path) -> Result<Plan, String> {
     let link = link.to_string_lossy();
     let (latency_timer_ms, reads) = servo_side(&args.bus, args.reads_per_tick)?;
     if args.bus.via_bus && args.short_read_every.is_some() {
-        return Err("--short-read-every is the direct simulator's: through the bus the bus master reads what its deadline allows".into());
+        return Err(SHORT_READ_VIA_BUS.into());
     }
     let latency_timer_ms = latency_timer_ms.to_string();
     let plan = if args.bus.via_bus {

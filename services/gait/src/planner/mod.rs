@@ -56,7 +56,7 @@ use hexapod_ipc::messages::{
     LevelRequest, NEVER, ServoState,
 };
 use hexapod_model::kinematics::JointKind;
-use hexapod_model::legs::{LegId, NUM_JOINTS, NUM_LEGS, joint_index};
+use hexapod_model::legs::{LegId, NUM_JOINTS, NUM_LEGS, joint_index, joint_of_index};
 use hexapod_model::robot::RobotModel;
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -893,8 +893,9 @@ impl Planner {
             let shift = (tick as usize * 2) % reads.len();
             reads.rotate_left(shift);
             let starved = |j: u8| {
-                let leg = LegId::ALL[usize::from(j) / 3];
-                tick >= self.femur_read_tick[leg.index()] + STARVED_FEMUR_TICKS
+                joint_of_index(usize::from(j)).is_some_and(|(leg, _)| {
+                    tick >= self.femur_read_tick[leg.index()] + STARVED_FEMUR_TICKS
+                })
             };
             reads.sort_by_key(|&j| !starved(j));
         }
