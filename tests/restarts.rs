@@ -139,6 +139,30 @@ fn a_controller_killed_from_outside_the_trial_is_restarted_and_counted() {
     );
 }
 
+/// A process stopped and continued (SIGSTOP, SIGCONT: a debugger, a
+/// shell's Ctrl-Z and `fg`) goes on where it was. Linux cuts the socket
+/// wait of a continued process short as a signal does, and every
+/// controller once took that for SIGINT and exited.
+#[test]
+fn a_controller_stopped_and_continued_goes_on_without_a_restart() {
+    let (code, out, report, gait_log) = common::run_trial_with(ROUGH, "adaptive", &[], |trial| {
+        let timeout = Duration::from_secs(60);
+        wait_for_log(trial, "gait", "calibration received", timeout);
+        // Quick: the lockstep walk lasts a few seconds of wall time.
+        for name in ["contact", "gait", "leveller"] {
+            let pid = trial.process_pid(name, timeout);
+            signal(pid, "STOP");
+            std::thread::sleep(Duration::from_millis(50));
+            signal(pid, "CONT");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    });
+    assert_eq!(code, Some(0), "{out}");
+    let report = report.expect("a report");
+    assert_eq!(report["success"], true, "{report}\n{gait_log}");
+    assert_eq!(report["restarts"], 0, "{report}\n{out}");
+}
+
 #[test]
 fn a_bad_kill_argument_is_refused_and_leaves_no_process() {
     let mut pid = 0;

@@ -416,19 +416,14 @@ pub(crate) fn run_one(
             break Err("interrupted".to_string());
         }
         // The truth is published every tick, in lockstep and via the bus.
+        // (`Woken::Interrupted` is SIGINT or SIGTERM only: `wait` tells
+        // them from other signals that cut it short.)
         if truths
             .wait(Duration::from_millis(200))
             .map_err(|e| e.to_string())?
             == Woken::Interrupted
         {
-            // A signal cut the wait short. Only SIGINT or SIGTERM stops the
-            // trial, and their flag is set within moments; any other signal
-            // (seen in benchmarks: two trials of separate processes cut
-            // short in the same second, the flag never set) is no stop.
-            std::thread::sleep(Duration::from_millis(50));
-            if shutdown.load(Ordering::Relaxed) {
-                break Err("interrupted".to_string());
-            }
+            break Err("interrupted".to_string());
         }
         // The servo states first: the truth CSV notes the servo side's
         // newest tick beside each truth.

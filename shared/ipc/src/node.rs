@@ -325,18 +325,40 @@ impl StatsReporter {
 pub enum Woken {
     /// An event came, or the timeout passed: look at the subscribers.
     Ready,
-    /// SIGINT or SIGTERM arrived: stop. (The ctrlc flag may not be set yet
-    /// when the wait returns, so the interrupt itself is the stop signal.)
+    /// SIGINT or SIGTERM arrived: stop.
     Interrupted,
 }
+
+/// How long a wait that a signal cut short gives the stop flag to be set:
+/// ctrlc sets it from its own thread, moments after the signal.
+const STOP_FLAG_GRACE: Duration = Duration::from_millis(20);
 
 /// Waits for an event on `listener`, at most `timeout`.
 fn wait_event(listener: &Listener<IpcService>, timeout: Duration) -> Result<Woken, IpcError> {
     use iceoryx2::port::listener::ListenerWaitError;
     match listener.timed_wait(|_| {}, timeout) {
         Ok(_) => Ok(Woken::Ready),
-        Err(ListenerWaitError::InterruptSignal) => Ok(Woken::Interrupted),
+        Err(ListenerWaitError::InterruptSignal) => stop_or_spurious_wake(),
         Err(e) => Err(err("waiting for an event", e)),
+    }
+}
+
+/// A wait cut short by a signal stops the process only if the signal was
+/// SIGINT or SIGTERM, whose flag follows within moments. Linux also cuts a
+/// socket wait short when a stopped process is continued (SIGSTOP, then
+/// SIGCONT: a debugger, a shell's Ctrl-Z and `fg`), and every controller
+/// took that for a stop request and exited.
+fn stop_or_spurious_wake() -> Result<Woken, IpcError> {
+    let stop = shutdown_flag()?;
+    let deadline = Instant::now() + STOP_FLAG_GRACE;
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(Woken::Interrupted);
+        }
+        if Instant::now() >= deadline {
+            return Ok(Woken::Ready);
+        }
+        std::thread::sleep(Duration::from_micros(500));
     }
 }
 
