@@ -297,8 +297,12 @@ pub fn bus_trial_diagnosis(logs: &[(String, String)]) -> String {
 }
 
 /// Whether the host fell behind real time during a trial through the bus,
-/// and how: ticks the bus master overran (its exit line), or a real-time
-/// factor under 0.98 (a quiet machine keeps 0.99-1.01).
+/// and how: ticks the bus master overran (its exit line), the simulator's
+/// physics stalled for over a tick (its exit line: it makes the
+/// time up afterwards, so the real-time factor no longer shows a stall;
+/// on a quiet machine it falls up to 10 ms behind at 16 ms latency, where
+/// the chain and the bus master spin out their waits),
+/// or a real-time factor under 0.98 (a quiet machine keeps 0.99-1.01).
 pub fn host_fell_behind(report: &serde_json::Value, logs: &[(String, String)]) -> Option<String> {
     let overran: u64 = logs
         .iter()
@@ -308,18 +312,39 @@ pub fn host_fell_behind(report: &serde_json::Value, logs: &[(String, String)]) -
         .and_then(|head| head.rsplit(' ').next())
         .and_then(|n| n.parse().ok())
         .unwrap_or(0);
+    let physics_behind_ms: f64 = logs
+        .iter()
+        .find(|(name, _)| name == "sim")
+        .and_then(|(_, text)| text.lines().find(|l| l.contains("physics fell behind")))
+        .and_then(|line| line.split("at most ").nth(1))
+        .and_then(|tail| tail.split(" ms").next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0.0);
     let factor = report["realtime_factor"].as_f64().unwrap_or(1.0);
-    (overran > 0 || factor < 0.98)
-        .then(|| format!("{overran} ticks overran, {factor:.3}x real time"))
+    let tick_ms = hexapod_model::TICK_S * 1e3;
+    (overran > 0 || physics_behind_ms > tick_ms || factor < 0.98).then(|| {
+        format!(
+            "{overran} ticks overran, physics {physics_behind_ms:.1} ms behind at most, \
+             {factor:.3}x real time"
+        )
+    })
 }
+
+/// Runs of a trial through the bus at most: a failing run whose host fell
+/// behind is run again, twice at most. (One rerun was not enough on CI:
+/// the host stalled both runs of one test, at 0.89x and 0.76x real time.)
+const BUS_TRIAL_RUNS: u32 = 3;
 
 /// A trial through the bus in real time, held to `check`. A run that fails
 /// it while the host fell behind real time (`host_fell_behind`: this
 /// virtual machine stalls now and then for 0.1-1 s, and CI's more) says
-/// nothing about the controller on a host that keeps time, so it is run
-/// once more, and that run must pass `check`, whatever its host did. Both
-/// runs' figures are printed. A failure panics with the check's message
-/// and `bus_trial_diagnosis`. Returns the report that passed.
+/// nothing about the controller on a host that keeps time: a stalled
+/// simulator's servos stop, and a servo that stops while its goal goes on
+/// is what a contact looks like. So it is run again, up to
+/// `BUS_TRIAL_RUNS` runs; a run that fails on a host that kept time, or
+/// the last, fails the test. Every run's figures are printed. A failure
+/// panics with the check's message and `bus_trial_diagnosis`. Returns the
+/// report that passed.
 pub fn run_bus_trial_checked(
     scenario_toml: &str,
     gait: &str,
@@ -344,9 +369,9 @@ pub fn run_bus_trial_checked(
         let stalled = host_fell_behind(&report, &logs);
         let diagnosis = bus_trial_diagnosis(&logs);
         match stalled {
-            Some(how) if tries == 1 => {
+            Some(how) if tries < BUS_TRIAL_RUNS => {
                 println!(
-                    "first run failed while the host fell behind ({how}), run again: {failure}: {report}{diagnosis}"
+                    "run {tries} failed while the host fell behind ({how}), run again: {failure}: {report}{diagnosis}"
                 );
             }
             _ => panic!(

@@ -123,6 +123,8 @@ pub enum DetectorEvent {
         goal_step_units: f64,
         expected_units: f64,
         sampled_after_goal_us: u32,
+        /// The tick of this descent's reading before, if any.
+        read_before_tick: Option<u64>,
     },
 }
 
@@ -146,12 +148,19 @@ impl fmt::Display for DetectorEvent {
                 goal_step_units,
                 expected_units,
                 sampled_after_goal_us,
-            } => write!(
-                f,
-                "tick {tick} {leg}: goal {goal_units} present {present_units} \
-                 step {goal_step_units} expected {expected_units:.2} \
-                 sampled {sampled_after_goal_us} us"
-            ),
+                read_before_tick,
+            } => {
+                write!(
+                    f,
+                    "tick {tick} {leg}: goal {goal_units} present {present_units} \
+                     step {goal_step_units} expected {expected_units:.2} \
+                     sampled {sampled_after_goal_us} us"
+                )?;
+                match read_before_tick {
+                    Some(before) => write!(f, ", read before at tick {before}"),
+                    None => write!(f, ", first reading"),
+                }
+            }
         }
     }
 }
@@ -208,6 +217,8 @@ struct LegTrack {
     /// The goal in force at this down phase's last femur reading, and the
     /// error read.
     last_read: Option<(u16, f64)>,
+    /// The state tick of that reading.
+    last_read_tick: Option<u64>,
     /// This down phase had begun before the detector saw the walk.
     joined_late: bool,
     /// Free-air readings of this down phase after the ignored ones:
@@ -217,11 +228,13 @@ struct LegTrack {
     /// set by the speed's scatter: the next one confirms the contact or
     /// clears it.
     suspect: bool,
-    /// The suspect reading's error, its state's tick, and whether it was
-    /// judged against the first-reading guess rather than learned lag.
+    /// The suspect reading's error, its state's tick, and whether it needs
+    /// a contact's signature to be confirmed: it was judged against the
+    /// first-reading guess rather than learned lag, or read after unread
+    /// ticks.
     suspect_error: f64,
     suspect_tick: u64,
-    suspect_on_guess: bool,
+    suspect_needs_proof: bool,
 }
 
 /// The error a leg moving in free air shows now, from this down phase's
@@ -457,7 +470,19 @@ impl Detector {
             .last_read
             .filter(|&(goal, _)| goal == femur.goal_units)
             .map(|(_, before)| before);
+        // The femur went unread for a tick or more of this descent (replies
+        // lost, or a servo side that stalled): the error has had more than
+        // one tick's goal steps to grow in, which no lag model of one tick
+        // accounts for. Through the bus on a stalling host, a free RR read
+        // 45 units behind after two unread ticks of 15-30-unit steps, over
+        // the ceiling, and "landed" 2 cm in the air, where no press of the
+        // stance could load it (a flat walk on four feet in a third of
+        // its ticks). Such a reading is only a suspect: the gait holds the
+        // goal, and the next reading has closed on it (free) or not.
+        let read_before_tick = t.last_read_tick;
+        let after_gap = read_before_tick.is_some_and(|last| state.tick > last + 1);
         t.last_read = Some((femur.goal_units, error));
+        t.last_read_tick = Some(state.tick);
         t.readings += 1;
         // A descent joined late is past its jerk, or its foot stands.
         if t.readings <= config.ignored_readings && !t.joined_late {
@@ -498,6 +523,7 @@ impl Detector {
             goal_step_units: goal_step,
             expected_units: expected,
             sampled_after_goal_us: femur.sampled_after_goal_us,
+            read_before_tick,
         });
         let margin = contact_margin_units(threshold, goal_step, config.speed_noise_per_step);
         // A femur still closing fast on a goal that stood still proves
@@ -524,7 +550,8 @@ impl Detector {
         // goal (or grows by a step under the one still on its way), a
         // scatter does not.
         let scatter_margin = margin > threshold;
-        // A suspect judged against the guess is confirmed only by a reading
+        // A suspect judged against the guess (or read after a gap, whose
+        // error had unread ticks to grow in) is confirmed only by a reading
         // that shows a contact's signature: grown by a threshold under the
         // goals still on their way (a free femur's lag holds steady at a
         // steady speed: turn, world 10, its weaker servos read 23-25 at
@@ -535,19 +562,25 @@ impl Detector {
         // force at the suspect's state; the first state whose command is
         // newer was read after a tick under them.
         let confirmed = t.suspect
-            && (!t.suspect_on_guess
+            && (!t.suspect_needs_proof
                 || state.command_tick != NEVER && state.command_tick > t.suspect_tick
                 || error - t.suspect_error >= threshold);
-        if error > ceiling || (over && !closing && (confirmed || (!scatter_margin && !guessed))) {
+        let over_ceiling = error > ceiling;
+        // Nor is a reading at once a contact while such a suspect waits
+        // for its proof (through the bus at 16 ms the hold comes a tick
+        // late, and the femur still trails goals that went on).
+        let awaiting_proof = t.suspect && t.suspect_needs_proof;
+        let at_once = !scatter_margin && !guessed && !after_gap && !awaiting_proof;
+        if (over_ceiling && !after_gap) || (over && !closing && (confirmed || at_once)) {
             t.in_contact = true;
             t.suspect = false;
             t.contact_tick = state.tick;
             t.foot_body_m = foot;
-        } else if over {
+        } else if over || over_ceiling {
             if !t.suspect {
                 t.suspect_error = error;
                 t.suspect_tick = state.tick;
-                t.suspect_on_guess = guessed;
+                t.suspect_needs_proof = guessed || after_gap;
             }
             t.suspect = true;
         } else {
@@ -860,6 +893,83 @@ mod tests {
             let c = d.update(&state(tick, femurs), Some(&g)).contact;
             assert_eq!(c.legs[0].in_contact.get(), tick == 4, "tick {tick}");
         }
+    }
+
+    /// RR lowering at 15-unit steps about 15 units behind, then two ticks
+    /// unread while the goal went on (a stalled servo side), then read 45
+    /// units behind, over the 32-unit ceiling (measured through the bus at
+    /// 1 ms with the simulator stalled 60 ms in every 300), then read at
+    /// `after` (goal, present), under commands `command_lag_ticks` behind
+    /// the state (1 at 1 ms, 2 at 16 ms). RR's contact states from the gap
+    /// reading (tick 10) on.
+    fn a_descent_read_after_a_gap(after: &[(u16, u16)], command_lag_ticks: u64) -> Vec<LegContact> {
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(LegId::RR));
+        let rr = LegId::RR.index();
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let mut seen = Vec::new();
+        let mut readings = vec![
+            (206u16, 192u16, true),
+            (221, 206, true),
+            (236, 220, true),
+            (251, 235, true),
+            (266, 250, true),
+            (281, 263, true),
+            (295, 282, true),
+            (303, 282, false),
+            (311, 282, false),
+            (341, 296, true),
+        ];
+        readings.extend(after.iter().map(|&(goal, present)| (goal, present, true)));
+        for (i, &(goal, present, fresh)) in readings.iter().enumerate() {
+            let tick = 1 + i as u64;
+            femurs[rr] = (goal, present, fresh);
+            let mut s = state_sampled(tick, femurs, LegId::RR, 120);
+            s.command_tick = tick.saturating_sub(command_lag_ticks);
+            seen.push(d.update(&s, Some(&g)).contact.legs[rr]);
+        }
+        seen.split_off(9)
+    }
+
+    #[test]
+    fn over_the_ceiling_after_unread_ticks_is_a_suspect_the_held_goal_clears() {
+        // Before: a contact at once, 2 cm above the ground. A free femur
+        // catches up with the held goal: 16 behind it, then 2 (as
+        // measured: 16, then -3); still closing fast proves nothing yet.
+        let seen = a_descent_read_after_a_gap(&[(341, 325), (341, 339)], 1);
+        assert!(seen.iter().all(|c| !c.in_contact.get()), "{seen:?}");
+        assert!(seen[0].suspect.get() && seen[1].suspect.get(), "{seen:?}");
+        assert!(!seen[2].suspect.get(), "{seen:?}");
+    }
+
+    #[test]
+    fn over_the_ceiling_after_unread_ticks_and_still_under_the_held_goal_is_a_contact() {
+        // A femur on the ground does not catch up: contact a tick later.
+        let seen = a_descent_read_after_a_gap(&[(341, 297)], 1);
+        assert!(
+            !seen[0].in_contact.get() && seen[0].suspect.get(),
+            "{seen:?}"
+        );
+        assert!(seen[1].in_contact.get(), "{seen:?}");
+        assert_eq!(seen[1].contact_tick, 11);
+    }
+
+    #[test]
+    fn a_suspect_read_after_a_gap_waits_for_the_late_hold_at_16_ms() {
+        // The hold reaches the servos a tick late: the next reading is
+        // under a goal that went on by a small step near the ground, 5
+        // units over it (a contact at once before). Then the held goal:
+        // caught up (free), or still short of it (a contact).
+        let free = a_descent_read_after_a_gap(&[(347, 336), (347, 346)], 2);
+        assert!(free.iter().all(|c| !c.in_contact.get()), "{free:?}");
+        assert!(free[1].suspect.get() && !free[2].suspect.get(), "{free:?}");
+        let blocked = a_descent_read_after_a_gap(&[(347, 336), (347, 337), (347, 337)], 2);
+        assert!(
+            blocked[..3].iter().all(|c| !c.in_contact.get()),
+            "{blocked:?}"
+        );
+        assert!(blocked[3].in_contact.get(), "{blocked:?}");
+        assert_eq!(blocked[3].contact_tick, 13);
     }
 
     #[test]

@@ -12,6 +12,7 @@ pub mod servo_drive;
 pub mod servo_model;
 pub mod servo_registers;
 pub mod stand;
+pub mod step_pacer;
 pub mod support;
 pub mod terrain;
 pub mod world;

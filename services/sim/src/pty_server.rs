@@ -7,6 +7,7 @@
 use crate::server::sim_truth;
 use crate::servo_chain::{self, Faults};
 use crate::servo_registers;
+use crate::step_pacer::StepPacer;
 use crate::world::{TickInProgress, TickTruth, World};
 use hexapod_dynamixel::bus_timing::BusTiming;
 use hexapod_ipc::node::Ipc;
@@ -25,6 +26,10 @@ use std::time::{Duration, Instant};
 /// the chain thread's (30), which must answer reads mid-step; above every
 /// process at normal priority.
 const PHYSICS_PRIORITY: i32 = 15;
+
+/// How far behind the wall clock the physics still makes up after a stall:
+/// ten ticks. Beyond it the stall is given up (`StepPacer`).
+const MAX_BACKLOG: Duration = Duration::from_millis(330);
 
 pub fn serve_pty(
     world: &mut World,
@@ -86,7 +91,7 @@ pub fn serve_pty(
             "hexapod-sim: warning: physics: {e}; on a busy machine it may fall behind real time"
         );
     }
-    let mut next = Instant::now();
+    let mut pacer = StepPacer::new(Instant::now(), step_wall, MAX_BACKLOG);
     while !shutdown.load(Ordering::Relaxed) && max_ticks.is_none_or(|m| tick < m) {
         let mut in_progress = TickInProgress::default();
         for _ in 0..substeps {
@@ -103,12 +108,9 @@ pub fn serve_pty(
                 };
                 servo_registers::update_registers(world, &mut c, &in_progress, supply_now_dv);
             }
-            next += step_wall;
-            let now = Instant::now();
-            if next > now {
-                std::thread::sleep(next - now);
-            } else {
-                next = now;
+            let wait = pacer.after_step(Instant::now());
+            if !wait.is_zero() {
+                std::thread::sleep(wait);
             }
         }
         let truth = world.finish_tick(in_progress);
@@ -117,5 +119,6 @@ pub fn serve_pty(
             .send(sim_truth(world, tick, &truth))
             .map_err(|e| e.to_string())?;
     }
+    eprintln!("hexapod-sim: {}", pacer.summary());
     Ok(tick)
 }
