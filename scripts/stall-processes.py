@@ -34,7 +34,7 @@ def running(bin_dir, only):
         except OSError:
             continue
         name = os.path.basename(exe)
-        if exe.startswith(bin_dir) and name != "hexapod-trial" and only in name:
+        if os.path.dirname(exe) == bin_dir and name != "hexapod-trial" and only in name:
             found.append(int(entry))
     return found
 
@@ -72,9 +72,12 @@ def main():
         seen = True
         time.sleep(rng.uniform(0.5, 1.5) * (args.period_ms - args.stop_ms) / 1000)
         pids = running(bin_dir, args.only)
-        signal_all(pids, signal.SIGSTOP)
-        time.sleep(rng.uniform(0.5, 1.5) * args.stop_ms / 1000)
-        signal_all(pids, signal.SIGCONT)
+        try:
+            signal_all(pids, signal.SIGSTOP)
+            time.sleep(rng.uniform(0.5, 1.5) * args.stop_ms / 1000)
+        finally:
+            # Never leave a process stopped, even when interrupted here.
+            signal_all(pids, signal.SIGCONT)
 
 
 if __name__ == "__main__":

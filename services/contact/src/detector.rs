@@ -228,13 +228,14 @@ struct LegTrack {
     /// set by the speed's scatter: the next one confirms the contact or
     /// clears it.
     suspect: bool,
-    /// The suspect reading's error, its state's tick, and whether it needs
-    /// a contact's signature to be confirmed: it was judged against the
-    /// first-reading guess rather than learned lag, or read after unread
-    /// ticks.
+    /// The suspect reading's error, its state's tick, whether it was
+    /// judged against the first-reading guess rather than learned lag, and
+    /// whether it was read after unread ticks. Either needs a contact's
+    /// signature to be confirmed.
     suspect_error: f64,
     suspect_tick: u64,
-    suspect_needs_proof: bool,
+    suspect_on_guess: bool,
+    suspect_after_gap: bool,
 }
 
 /// The error a leg moving in free air shows now, from this down phase's
@@ -561,26 +562,33 @@ impl Detector {
         // with it, a blocked one does not). The gait holds the goals in
         // force at the suspect's state; the first state whose command is
         // newer was read after a tick under them.
+        // A reading after a gap confirms nothing: its error is inflated
+        // by the unread ticks, and it starts the suspect over.
         let confirmed = t.suspect
-            && (!t.suspect_needs_proof
+            && !after_gap
+            && (!(t.suspect_on_guess || t.suspect_after_gap)
                 || state.command_tick != NEVER && state.command_tick > t.suspect_tick
                 || error - t.suspect_error >= threshold);
         let over_ceiling = error > ceiling;
-        // Nor is a reading at once a contact while such a suspect waits
-        // for its proof (through the bus at 16 ms the hold comes a tick
-        // late, and the femur still trails goals that went on).
-        let awaiting_proof = t.suspect && t.suspect_needs_proof;
-        let at_once = !scatter_margin && !guessed && !after_gap && !awaiting_proof;
-        if (over_ceiling && !after_gap) || (over && !closing && (confirmed || at_once)) {
+        // Until a suspect read after a gap has its proof, no reading is a
+        // contact at once, over the ceiling neither: through the bus at
+        // 16 ms the hold comes a tick late, and the femur still trails
+        // goals that went on. (A true contact then lands two or three
+        // ticks after the gap reading.)
+        let awaiting_gap_proof = t.suspect && t.suspect_after_gap && !confirmed;
+        let at_once = !scatter_margin && !guessed && !after_gap && !awaiting_gap_proof;
+        let ceiling_contact = over_ceiling && !after_gap && !awaiting_gap_proof;
+        if ceiling_contact || (over && !closing && (confirmed || at_once)) {
             t.in_contact = true;
             t.suspect = false;
             t.contact_tick = state.tick;
             t.foot_body_m = foot;
         } else if over || over_ceiling {
-            if !t.suspect {
+            if !t.suspect || after_gap {
                 t.suspect_error = error;
                 t.suspect_tick = state.tick;
-                t.suspect_needs_proof = guessed || after_gap;
+                t.suspect_on_guess = guessed;
+                t.suspect_after_gap = after_gap;
             }
             t.suspect = true;
         } else {
@@ -944,14 +952,74 @@ mod tests {
 
     #[test]
     fn over_the_ceiling_after_unread_ticks_and_still_under_the_held_goal_is_a_contact() {
-        // A femur on the ground does not catch up: contact a tick later.
-        let seen = a_descent_read_after_a_gap(&[(341, 297)], 1);
+        // A femur on the ground does not catch up. Over the ceiling, it
+        // still waits for the reading after the hold came in (tick 11's
+        // command answers tick 10's state): contact at tick 12.
+        let seen = a_descent_read_after_a_gap(&[(341, 297), (341, 297)], 1);
         assert!(
-            !seen[0].in_contact.get() && seen[0].suspect.get(),
+            seen[..2]
+                .iter()
+                .all(|c| !c.in_contact.get() && c.suspect.get()),
             "{seen:?}"
         );
-        assert!(seen[1].in_contact.get(), "{seen:?}");
-        assert_eq!(seen[1].contact_tick, 11);
+        assert!(seen[2].in_contact.get(), "{seen:?}");
+        assert_eq!(seen[2].contact_tick, 12);
+    }
+
+    #[test]
+    fn a_suspect_read_after_a_gap_is_confirmed_by_a_reading_under_the_hold() {
+        // Under the ceiling and short of the held goal: the reading of the
+        // tick the hold came in (command 10 answers the gap reading's
+        // state) proves nothing yet; the next one does.
+        let seen = a_descent_read_after_a_gap(&[(341, 315), (341, 315)], 1);
+        assert!(
+            !seen[1].in_contact.get() && seen[1].suspect.get(),
+            "{seen:?}"
+        );
+        assert!(seen[2].in_contact.get(), "{seen:?}");
+        assert_eq!(seen[2].contact_tick, 12);
+    }
+
+    #[test]
+    fn at_16_ms_a_reading_over_the_ceiling_before_the_hold_waits_for_it() {
+        // 36 behind a goal that went on (a contact at once by the ceiling
+        // before), then caught up with the held goal: free.
+        let seen = a_descent_read_after_a_gap(&[(356, 320), (356, 354)], 2);
+        assert!(seen.iter().all(|c| !c.in_contact.get()), "{seen:?}");
+        assert!(seen[1].suspect.get() && !seen[2].suspect.get(), "{seen:?}");
+    }
+
+    #[test]
+    fn a_suspect_of_the_speeds_scatter_then_a_gap_is_no_contact_yet() {
+        // RR's fast descent as in
+        // `a_fast_descent_scattering_about_its_lag_is_not_a_contact`, a
+        // suspect 7 units over its step at tick 7, then two ticks unread
+        // and a reading 41 behind: before, the old suspect confirmed it.
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(LegId::RR));
+        let rr = LegId::RR.index();
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let readings = [
+            (243u16, 236u16, true),
+            (258, 249, true),
+            (273, 262, true),
+            (287, 271, true),
+            (301, 289, true),
+            (317, 298, true),
+            (333, 310, true),
+            (349, 310, false),
+            (365, 310, false),
+            (381, 340, true),
+        ];
+        let mut seen = Vec::new();
+        for (i, &(goal, present, fresh)) in readings.iter().enumerate() {
+            femurs[rr] = (goal, present, fresh);
+            let s = state_sampled(1 + i as u64, femurs, LegId::RR, 117);
+            seen.push(d.update(&s, Some(&g)).contact.legs[rr]);
+        }
+        assert!(seen[6].suspect.get(), "{seen:?}");
+        assert!(seen.iter().all(|c| !c.in_contact.get()), "{seen:?}");
+        assert!(seen[9].suspect.get(), "{seen:?}");
     }
 
     #[test]

@@ -21,7 +21,7 @@ pub struct StepPacer {
     step: Duration,
     max_backlog: Duration,
     on_time: bool,
-    /// Stretches of steps that started late.
+    /// Stretches of steps that started a step or more late.
     pub stalls: u64,
     /// The furthest behind the physics fell.
     pub worst_behind: Duration,
@@ -52,7 +52,8 @@ impl StepPacer {
             return self.next - now;
         }
         let behind = now - self.next;
-        if self.on_time {
+        // A step or more behind is a stall; less is a sleep's overshoot.
+        if behind >= self.step && self.on_time {
             self.stalls += 1;
             self.on_time = false;
         }
@@ -94,6 +95,14 @@ mod tests {
         assert_eq!(pacer.after_step(t0 + ms(3)), ms(8));
         assert_eq!(pacer.after_step(t0 + ms(12)), ms(10));
         assert_eq!(pacer.stalls, 0);
+        // Half a millisecond late (a sleep's overshoot) is made up, and
+        // no stall.
+        assert_eq!(
+            pacer.after_step(t0 + ms(33) + Duration::from_micros(500)),
+            Duration::ZERO
+        );
+        assert_eq!(pacer.stalls, 0);
+        assert_eq!(pacer.worst_behind, Duration::from_micros(500));
     }
 
     #[test]
