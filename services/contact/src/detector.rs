@@ -214,11 +214,9 @@ struct LegTrack {
     foot_body_m: [f32; 3],
     /// Goal of the previous tick (for the goal's step per tick).
     previous_goal_units: Option<u16>,
-    /// The goal in force at this down phase's last femur reading, and the
-    /// error read.
-    last_read: Option<(u16, f64)>,
-    /// The state tick of that reading.
-    last_read_tick: Option<u64>,
+    /// The goal in force at this down phase's last femur reading, the
+    /// error read, and its state's tick.
+    last_read: Option<(u16, f64, u64)>,
     /// This down phase had begun before the detector saw the walk.
     joined_late: bool,
     /// Free-air readings of this down phase after the ignored ones:
@@ -469,8 +467,8 @@ impl Detector {
         // answer missed a tick and the servo side kept the goal in force).
         let held_from = t
             .last_read
-            .filter(|&(goal, _)| goal == femur.goal_units)
-            .map(|(_, before)| before);
+            .filter(|&(goal, _, _)| goal == femur.goal_units)
+            .map(|(_, before, _)| before);
         // The femur went unread for a tick or more of this descent (replies
         // lost, or a servo side that stalled): the error has had more than
         // one tick's goal steps to grow in, which no lag model of one tick
@@ -480,10 +478,9 @@ impl Detector {
         // stance could load it (a flat walk on four feet in a third of
         // its ticks). Such a reading is only a suspect: the gait holds the
         // goal, and the next reading has closed on it (free) or not.
-        let read_before_tick = t.last_read_tick;
+        let read_before_tick = t.last_read.map(|(_, _, tick)| tick);
         let after_gap = read_before_tick.is_some_and(|last| state.tick > last + 1);
-        t.last_read = Some((femur.goal_units, error));
-        t.last_read_tick = Some(state.tick);
+        t.last_read = Some((femur.goal_units, error, state.tick));
         t.readings += 1;
         // A descent joined late is past its jerk, or its foot stands.
         if t.readings <= config.ignored_readings && !t.joined_late {
@@ -911,11 +908,6 @@ mod tests {
     /// the state (1 at 1 ms, 2 at 16 ms). RR's contact states from the gap
     /// reading (tick 10) on.
     fn a_descent_read_after_a_gap(after: &[(u16, u16)], command_lag_ticks: u64) -> Vec<LegContact> {
-        let mut d = calibrated();
-        let g = gait(GaitMode::Walking, Some(LegId::RR));
-        let rr = LegId::RR.index();
-        let mut femurs = [(512, 512, false); NUM_LEGS];
-        let mut seen = Vec::new();
         let mut readings = vec![
             (206u16, 192u16, true),
             (221, 206, true),
@@ -929,13 +921,9 @@ mod tests {
             (341, 296, true),
         ];
         readings.extend(after.iter().map(|&(goal, present)| (goal, present, true)));
-        for (i, &(goal, present, fresh)) in readings.iter().enumerate() {
-            let tick = 1 + i as u64;
-            femurs[rr] = (goal, present, fresh);
-            let mut s = state_sampled(tick, femurs, LegId::RR, 120);
-            s.command_tick = tick.saturating_sub(command_lag_ticks);
-            seen.push(d.update(&s, Some(&g)).contact.legs[rr]);
-        }
+        let mut seen = descent(LegId::RR, &readings, 120, |tick| {
+            tick.saturating_sub(command_lag_ticks)
+        });
         seen.split_off(9)
     }
 
@@ -995,10 +983,6 @@ mod tests {
         // `a_fast_descent_scattering_about_its_lag_is_not_a_contact`, a
         // suspect 7 units over its step at tick 7, then two ticks unread
         // and a reading 41 behind: before, the old suspect confirmed it.
-        let mut d = calibrated();
-        let g = gait(GaitMode::Walking, Some(LegId::RR));
-        let rr = LegId::RR.index();
-        let mut femurs = [(512, 512, false); NUM_LEGS];
         let readings = [
             (243u16, 236u16, true),
             (258, 249, true),
@@ -1011,12 +995,7 @@ mod tests {
             (365, 310, false),
             (381, 340, true),
         ];
-        let mut seen = Vec::new();
-        for (i, &(goal, present, fresh)) in readings.iter().enumerate() {
-            femurs[rr] = (goal, present, fresh);
-            let s = state_sampled(1 + i as u64, femurs, LegId::RR, 117);
-            seen.push(d.update(&s, Some(&g)).contact.legs[rr]);
-        }
+        let seen = descent(LegId::RR, &readings, 117, |tick| tick.saturating_sub(1));
         assert!(seen[6].suspect.get(), "{seen:?}");
         assert!(seen.iter().all(|c| !c.in_contact.get()), "{seen:?}");
         assert!(seen[9].suspect.get(), "{seen:?}");
@@ -1151,26 +1130,38 @@ mod tests {
         assert!(!c.legs[0].suspect.get());
     }
 
-    /// RF's contact state after each reading of a descent by a calibrated
-    /// detector: (goal, present) at ticks 1, 2, ..., each read `us` after
-    /// its goal write, under the command `command_tick(tick)` answered.
+    /// `leg`'s contact state after each reading of a descent by a
+    /// calibrated detector: (goal, present, fresh) at ticks 1, 2, ..., each
+    /// read `us` after its goal write, under the command `command_tick(tick)`
+    /// answered.
+    fn descent(
+        leg: LegId,
+        readings: &[(u16, u16, bool)],
+        us: u32,
+        command_tick: impl Fn(u64) -> u64,
+    ) -> Vec<LegContact> {
+        let mut d = calibrated();
+        let g = gait(GaitMode::Walking, Some(leg));
+        let mut femurs = [(512, 512, false); NUM_LEGS];
+        let mut seen = Vec::new();
+        for (i, &reading) in readings.iter().enumerate() {
+            let tick = 1 + i as u64;
+            femurs[leg.index()] = reading;
+            let mut s = state_sampled(tick, femurs, leg, us);
+            s.command_tick = command_tick(tick);
+            seen.push(d.update(&s, Some(&g)).contact.legs[leg.index()]);
+        }
+        seen
+    }
+
+    /// RF's contact states over a descent read at every tick (`descent`).
     fn rf_descent(
         readings: &[(u16, u16)],
         us: u32,
         command_tick: impl Fn(u64) -> u64,
     ) -> Vec<LegContact> {
-        let mut d = calibrated();
-        let g = gait(GaitMode::Walking, Some(LegId::RF));
-        let mut femurs = [(512, 512, false); NUM_LEGS];
-        let mut seen = Vec::new();
-        for (i, &(goal, present)) in readings.iter().enumerate() {
-            let tick = 1 + i as u64;
-            femurs[LegId::RF.index()] = (goal, present, true);
-            let mut s = state_sampled(tick, femurs, LegId::RF, us);
-            s.command_tick = command_tick(tick);
-            seen.push(d.update(&s, Some(&g)).contact.legs[LegId::RF.index()]);
-        }
-        seen
+        let fresh: Vec<_> = readings.iter().map(|&(g, p)| (g, p, true)).collect();
+        descent(LegId::RF, &fresh, us, command_tick)
     }
 
     /// The bus's pipeline: the command in force answers the state two ticks
